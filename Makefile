@@ -1,0 +1,46 @@
+# Every target installs what it needs first, so each works on a fresh machine.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+PRESET ?= cpu
+EXP ?= full
+RESULTS ?= results
+FIGURES ?= figures
+
+.PHONY: install test run reproduce figures bench list lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	# The CPU build of torch is on disk; an unpinned torch would pull a multi-GB CUDA build.
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check repro tests
+
+list: $(STAMP)
+	$(BIN)/repro list
+
+run: $(STAMP)
+	$(BIN)/repro run $(EXP) --preset $(PRESET) --results $(RESULTS)
+
+reproduce: $(STAMP)
+	$(BIN)/repro reproduce --preset $(PRESET) --results $(RESULTS)
+	$(MAKE) figures
+
+figures: $(STAMP)
+	$(BIN)/repro figures --results $(RESULTS) --out $(FIGURES)
+
+bench: $(STAMP)
+	$(BIN)/repro bench --json $(FIGURES)/bench.json
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,177 @@
+"""The gymnasium environment `repro/ICubDevelop-v0`: one iCub that starts on its back and develops motor skills."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from repro.envs.joints import JOINT_NAMES, STALL_TORQUE
+from repro.envs.observation import OBSERVATION_SIZE, OBSERVATION_STRUCTURE, build_observation
+from repro.envs.simulation import Simulation, SimulationConfig
+from repro.envs.state import RobotState
+
+RewardFunction = Callable[[RobotState], Any]
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines the task. The switches are the paper's ablations."""
+
+    episode_steps: int = 3000  # control steps (1/60 s) before truncation (paper)
+    ego_centric: bool = True  # observation relative to the root (paper); False: world frame (no-ego ablation)
+    cpg: bool = True  # CPG signals in the observation; False zeroes them (same shape)
+    clamp: bool = True  # action clamping: torque limit ramps from 0 to full over the first half of the episode
+    clamp_ramp_fraction: float = 0.5  # fraction of the episode over which the clamp coefficient grows to 1
+    stagnation_speed: float = 0.05  # m/s; a body slower than this is stagnant
+    stagnation_joint_speed: float = 0.1  # rad/s
+    stagnation_steps: int | None = 120  # control steps of total stagnation that end the episode; None: never
+    stagnation_min_fraction: float = 0.2  # no stagnation ending before this fraction of the clamp ramp
+    blowup_speed: float = 50.0  # m/s or rad/s; beyond it the physics is declared broken
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+
+    def clamp_coefficient(self, step: int) -> float:
+        """Clamp coefficient for the action of control step `step` (0-based)."""
+        if not self.clamp:
+            return 1.0
+        return min(1.0, step / (self.clamp_ramp_fraction * self.episode_steps))
+
+    @property
+    def stagnation_min_step(self) -> int:
+        return int(self.stagnation_min_fraction * self.clamp_ramp_fraction * self.episode_steps)
+
+
+def default_reward() -> RewardFunction:
+    from repro.rewards.structures import make_reward
+
+    return make_reward("graph")
+
+
+class ICubDevelopEnv(gym.Env):
+    """The 32-DoF iCub lying on its back, learning to roll over, kneel, crouch, crawl, stand and walk.
+
+    ## Action Space
+    `Box(-1, 1, (32,))` in `JOINT_NAMES` order. Torque command = action x stall torque x clamp coefficient; the
+    applied torque is that command through a DC motor's torque-speed law (`repro.envs.joints.motor_torque`).
+
+    ## Observation
+    `Box(-inf, inf, (505,), float32)`, laid out as `OBSERVATION_STRUCTURE` (name -> slice): link poses and
+    velocities (ego-centric: relative to the root, in the root frame), root velocities, gravity in the root frame,
+    joint positions and velocities, 16 CPG signals.
+
+    ## Rewards
+    `reward(state)` for a callable of `RobotState` (default: the paper's `graph` structure). It may return a number,
+    an array of one, or `(total, info)`; its info is merged into the step's info (`skill_rewards`, ...). A reward
+    with a `reset()` method is reset at every episode start.
+
+    ## Episode End
+    Truncated after `episode_steps`. Terminated when every body and joint has been stagnant for
+    `stagnation_steps` (not before `stagnation_min_step`), or when the physics blows up (`info["physics_blowup"]`).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 60}
+
+    def __init__(self, config: EnvConfig | None = None, reward: RewardFunction | None = None, render_mode=None):
+        self.config = config or EnvConfig()
+        self.reward_function = reward if reward is not None else default_reward()
+        self.render_mode = render_mode
+        sim_config = self.config.simulation
+        if render_mode == "rgb_array" and not sim_config.render:
+            from dataclasses import replace
+
+            sim_config = replace(sim_config, render=True)
+        self.sim = Simulation(sim_config)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (len(JOINT_NAMES),), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32)
+        self.observation_structure = OBSERVATION_STRUCTURE
+        self.steps = 0
+        self._stagnant = 0
+        self._last_observation = np.zeros(OBSERVATION_SIZE, np.float32)
+        self.state: RobotState | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.sim.reset_supine(self.np_random)
+        self.steps = 0
+        self._stagnant = 0
+        if hasattr(self.reward_function, "reset"):
+            self.reward_function.reset()
+        self.state = self.sim.state()
+        self._last_observation = self._observe(self.state)
+        return self._last_observation, {}
+
+    def _observe(self, state: RobotState) -> np.ndarray:
+        return build_observation(state, self.config.ego_centric, self.config.cpg)[0]
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action has shape {action.shape}; expected {self.action_space.shape} (one per joint)")
+        if not np.all(np.isfinite(action)):
+            bad = [JOINT_NAMES[i] for i in np.flatnonzero(~np.isfinite(action))]
+            raise ValueError(f"action contains NaN or inf at joints {bad}")
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        clamp = self.config.clamp_coefficient(self.steps)
+        command = np.clip(action, -1.0, 1.0) * STALL_TORQUE * clamp
+        self.sim.step(command)
+        self.steps += 1
+        state = self.sim.state()
+        truncated = self.steps >= self.config.episode_steps
+        info: dict[str, Any] = {"clamp_coefficient": clamp, "physics_blowup": False}
+        if self._blown_up(state):
+            info["physics_blowup"] = True
+            return self._last_observation, 0.0, True, truncated, info
+        self.state = state
+        reward = self._reward(state, info)
+        terminated = self._update_stagnation(state)
+        self._last_observation = self._observe(state)
+        return self._last_observation, reward, terminated, truncated, info
+
+    def _reward(self, state: RobotState, info: dict) -> float:
+        result = self.reward_function(state)
+        if isinstance(result, tuple):
+            result, extra = result
+            info.update(_first_robot(extra))
+        return float(np.asarray(result).reshape(-1)[0])
+
+    def _blown_up(self, state: RobotState) -> bool:
+        arrays = (state.body_position, state.body_linear_velocity, state.body_angular_velocity, state.joint_velocity)
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            return True
+        limit = self.config.blowup_speed
+        return bool(np.abs(state.body_linear_velocity).max() > limit or np.abs(state.joint_velocity).max() > limit)
+
+    def _update_stagnation(self, state: RobotState) -> bool:
+        config = self.config
+        if config.stagnation_steps is None:
+            return False
+        still = np.linalg.norm(state.body_linear_velocity[0], axis=-1).max() < config.stagnation_speed and (
+            np.abs(state.joint_velocity[0]).max() < config.stagnation_joint_speed
+        )
+        self._stagnant = self._stagnant + 1 if still else 0
+        return self._stagnant >= config.stagnation_steps and self.steps >= config.stagnation_min_step
+
+    def render(self):
+        from repro.envs.render import render_frame
+
+        return render_frame(self.sim)
+
+    def close(self):
+        self.sim.close()
+
+
+def _first_robot(info: dict) -> dict:
+    """Reduce arrays with a leading robot axis of one to plain floats (nested dicts too)."""
+    out = {}
+    for key, value in info.items():
+        if isinstance(value, dict):
+            out[key] = _first_robot(value)
+        elif isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == 1:
+            out[key] = value[0].item() if value.ndim == 1 else value[0]
+        else:
+            out[key] = value
+    return out

@@ -1,0 +1,105 @@
+"""The iCub joint table: limits from the URDF, stall torques and no-load speeds from iCub hardware documentation.
+
+Leg values are the URDF's own `effort` and `velocity` (they are real). The URDF gives every torso, neck and arm joint
+a placeholder effort and velocity of 50000, so those come from the table below, with a source per row.
+
+ESTIMATES: the upper-body stall torques and all upper-body no-load speeds are estimates (marked `estimate=True`).
+iCub documentation gives the drive train of each joint (motor type, harmonic-drive ratio), not a joint stall torque;
+the values are the repeated-peak torque of the harmonic drive the documentation names (the element that limits the
+joint), rounded down, and the no-load speed is the motor's no-load speed divided by the reduction. A user with
+measured values for their robot should change this table and nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One actuated joint. Limits are filled from the URDF when the robot is loaded."""
+
+    name: str
+    stall_torque: float  # N m, torque at zero speed and full command
+    no_load_speed: float  # rad/s, speed at which the available torque falls to zero
+    source: str
+    estimate: bool
+
+
+_LEG = "URDF iCubGazeboV2_7 <limit effort velocity> (legs carry real values)"
+_ARM = (
+    "icub-tech-iit documentation 'iCub 3 joints': brushless motor + harmonic drive 1/100 (CSD-17 class, repeated "
+    "peak ~40 N m at the shoulder; CSD-14 class ~18 N m at the elbow); speed = motor ~8000 rpm / 100"
+)
+_WRIST = "icub-tech-iit documentation: wrist DC motors with 1/100 drive and cable stage; iCub wrist payload class"
+_TORSO = "Hinojosa, Tsagarakis, Caldwell, 'Performance assessment of a 3 DOF differential based waist joint for iCub'"
+_NECK = "icub-tech-iit documentation 'iCub 3 joints', head: DC motor, harmonic drive 1/100, cable stage ~1"
+
+
+def _leg(name: str, torque: float, speed: float) -> Joint:
+    return Joint(name, torque, speed, _LEG, estimate=False)
+
+
+def _est(name: str, torque: float, speed: float, source: str) -> Joint:
+    return Joint(name, torque, speed, source, estimate=True)
+
+
+def _arm(side: str) -> list[Joint]:
+    return [
+        _est(f"{side}_shoulder_pitch", 40.0, 8.0, _ARM),
+        _est(f"{side}_shoulder_roll", 40.0, 8.0, _ARM),
+        _est(f"{side}_shoulder_yaw", 20.0, 8.0, _ARM),
+        _est(f"{side}_elbow", 18.0, 8.0, _ARM),
+        _est(f"{side}_wrist_prosup", 4.0, 8.0, _WRIST),
+        _est(f"{side}_wrist_pitch", 3.0, 8.0, _WRIST),
+        _est(f"{side}_wrist_yaw", 3.0, 8.0, _WRIST),
+    ]
+
+
+def _leg_chain(side: str) -> list[Joint]:
+    return [
+        _leg(f"{side}_hip_pitch", 55.5, 5.1),
+        _leg(f"{side}_hip_roll", 37.0, 7.64),
+        _leg(f"{side}_hip_yaw", 37.0, 7.64),
+        _leg(f"{side}_knee", 37.0, 7.64),
+        _leg(f"{side}_ankle_pitch", 37.0, 7.64),
+        _leg(f"{side}_ankle_roll", 37.0, 7.64),
+    ]
+
+
+JOINTS: tuple[Joint, ...] = tuple(
+    _leg_chain("l")
+    + _leg_chain("r")
+    + [
+        _est("torso_pitch", 40.0, 6.0, _TORSO),
+        _est("torso_roll", 40.0, 6.0, _TORSO),
+        _est("torso_yaw", 20.0, 6.0, _TORSO),
+        _est("neck_pitch", 10.0, 8.0, _NECK),
+        _est("neck_roll", 10.0, 8.0, _NECK),
+        _est("neck_yaw", 6.0, 8.0, _NECK),
+    ]
+    + _arm("l")
+    + _arm("r")
+)
+JOINT_NAMES: tuple[str, ...] = tuple(j.name for j in JOINTS)
+STALL_TORQUE = np.array([j.stall_torque for j in JOINTS])  # N m, in JOINT_NAMES order
+NO_LOAD_SPEED = np.array([j.no_load_speed for j in JOINTS])  # rad/s
+
+
+def motor_torque(
+    command: np.ndarray, joint_velocity: np.ndarray, inverse_inertia: np.ndarray, dt: float
+) -> np.ndarray:
+    """Torque a DC motor delivers for a torque `command` (N m) at `joint_velocity` (rad/s).
+
+    The DC motor law tau = command - B qd, with back-EMF damping B = stall / no_load_speed per joint: full torque at
+    rest, none in the direction of motion at the no-load speed, braking above it, never beyond +-stall. The damping
+    is integrated implicitly over `dt` with the joint-space inverse inertia (J x J block of M^-1, 1/(kg m^2)):
+    tau = command - B (qd + dt M^-1 tau). Light distal links have B dt M^-1 > 2, where the explicit law diverges,
+    and coupled joints (hips and torso on a light pelvis) chatter unless the coupling is in the solve.
+    """
+    damping = STALL_TORQUE / NO_LOAD_SPEED
+    system = np.eye(len(damping)) + dt * damping[:, None] * inverse_inertia
+    torque = np.linalg.solve(system, command - damping * joint_velocity)
+    return np.clip(torque, -STALL_TORQUE, STALL_TORQUE)

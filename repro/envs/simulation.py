@@ -1,0 +1,212 @@
+"""One iCub in its own PyBullet DIRECT client: loading, torque control with a motor model, state readout."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+from repro.envs import joints as joint_table
+from repro.envs.model import prepare
+from repro.envs.state import BODY_NAMES, RobotState
+
+SUPINE_EULER = (0.0, np.pi / 2, 0.0)  # rad; puts the iCub on its back (root_link x points backward)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), 1)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Physics settings. Defaults are the probe's (DESIGN.md)."""
+
+    physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
+    substeps: int = 4  # physics steps per control step (60 Hz control)
+    self_collision: bool = True
+    solver_iterations: int = 50
+    solver_residual_threshold: float = 1e-4
+    lateral_friction: float = 0.8
+    start_pose_fraction: float = 0.5  # random start angles span this fraction of each joint's range
+    settle_steps: int = 90  # control steps with zero torque after placing the robot on the ground
+    render: bool = False  # load visual meshes (for rendering only)
+
+    @property
+    def control_dt(self) -> float:
+        return self.physics_dt * self.substeps
+
+
+class Simulation:
+    """A single robot on a plane. `step(torque_command)` runs `substeps` physics steps, re-sending the torque."""
+
+    def __init__(self, config: SimulationConfig = SimulationConfig()):
+        self.config = config
+        model = prepare()
+        self.client = p.connect(p.DIRECT)
+        c = self.client
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=config.physics_dt,
+            numSubSteps=0,
+            numSolverIterations=config.solver_iterations,
+            solverResidualThreshold=config.solver_residual_threshold,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        self.plane = p.loadURDF(str(pybullet_data.getDataPath()) + "/plane.urdf", physicsClientId=c)
+        p.changeDynamics(self.plane, -1, lateralFriction=config.lateral_friction, physicsClientId=c)
+        flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_MERGE_FIXED_LINKS
+        if config.self_collision:
+            flags |= p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        urdf = model.render_urdf if config.render else model.train_urdf
+        with _quiet_stdout():  # Bullet prints every merged link to the C stdout
+            self.robot = p.loadURDF(str(urdf), [0, 0, 1], flags=flags, physicsClientId=c)
+
+        by_name = {}
+        link_names = {}
+        for i in range(p.getNumJoints(self.robot, physicsClientId=c)):
+            info = p.getJointInfo(self.robot, i, physicsClientId=c)
+            link_names[info[12].decode()] = i
+            if info[2] == p.JOINT_REVOLUTE:
+                by_name[info[1].decode()] = (i, info[8], info[9])
+        missing = set(joint_table.JOINT_NAMES) - set(by_name)
+        if missing or len(by_name) != len(joint_table.JOINT_NAMES):
+            raise RuntimeError(f"model joints do not match the joint table: missing {sorted(missing)}")
+        self.joint_ids = [by_name[n][0] for n in joint_table.JOINT_NAMES]
+        self._joints_by_index = sorted(self.joint_ids)
+        self._mass_matrix_column = np.argsort(np.argsort(self.joint_ids))
+        self.lower = np.array([by_name[n][1] for n in joint_table.JOINT_NAMES])
+        self.upper = np.array([by_name[n][2] for n in joint_table.JOINT_NAMES])
+        self.link_ids = [link_names[n] for n in BODY_NAMES[1:]]
+        self.body_of_link = np.zeros(p.getNumJoints(self.robot, physicsClientId=c) + 1, dtype=int)
+        self.body_of_link[np.array(self.link_ids) + 1] = np.arange(1, len(BODY_NAMES))  # link -1 is the root
+        for i in range(p.getNumJoints(self.robot, physicsClientId=c)):
+            p.setJointMotorControl2(self.robot, i, p.VELOCITY_CONTROL, force=0, physicsClientId=c)
+            p.changeDynamics(self.robot, i, lateralFriction=config.lateral_friction, physicsClientId=c)
+        p.changeDynamics(self.robot, -1, lateralFriction=config.lateral_friction, physicsClientId=c)
+        if config.self_collision:
+            self._filter_resting_contacts()
+        with _quiet_stdout():  # Bullet warns about float-rounded joint axes when it builds its dynamics tree
+            self.inverse_joint_inertia()
+        self._fresh = p.saveState(physicsClientId=c)  # restored at every reset: no solver warm-start carries over
+        self.time = 0.0
+
+    @property
+    def mass(self) -> float:
+        c = self.client
+        return sum(p.getDynamicsInfo(self.robot, i, physicsClientId=c)[0] for i in range(-1, len(self.link_ids)))
+
+    def _filter_resting_contacts(self) -> None:
+        """Disable self-collision between link pairs that already touch in the neutral pose (mesh overlap)."""
+        c = self.client
+        self.set_pose([0, 0, 1], [0, 0, 0, 1], np.clip(np.zeros(len(self.joint_ids)), self.lower, self.upper))
+        p.performCollisionDetection(physicsClientId=c)
+        for contact in p.getContactPoints(self.robot, self.robot, physicsClientId=c):
+            p.setCollisionFilterPair(self.robot, self.robot, contact[3], contact[4], 0, physicsClientId=c)
+
+    def set_pose(self, position, orientation, joint_position, base_velocity=(0, 0, 0), joint_velocity=None) -> None:
+        """Teleport the robot (positions m, quaternion xyzw, angles rad), velocities zero unless given."""
+        c = self.client
+        p.resetBasePositionAndOrientation(self.robot, position, orientation, physicsClientId=c)
+        p.resetBaseVelocity(self.robot, base_velocity, [0, 0, 0], physicsClientId=c)
+        qd = np.zeros(len(self.joint_ids)) if joint_velocity is None else joint_velocity
+        for j, q, v in zip(self.joint_ids, joint_position, qd, strict=True):
+            p.resetJointState(self.robot, j, float(q), float(v), physicsClientId=c)
+
+    def lowest_point(self) -> float:
+        c = self.client
+        return min(p.getAABB(self.robot, i, physicsClientId=c)[0][2] for i in [-1, *self.link_ids])
+
+    def self_penetrating(self) -> bool:
+        c = self.client
+        p.performCollisionDetection(physicsClientId=c)
+        return any(cp[8] < -0.005 for cp in p.getContactPoints(self.robot, self.robot, physicsClientId=c))
+
+    def reset_supine(self, rng: np.random.Generator) -> None:
+        """Lie the robot on its back with random joint angles inside limits, then let it settle."""
+        p.restoreState(self._fresh, physicsClientId=self.client)
+        middle = (self.lower + self.upper) / 2
+        half = (self.upper - self.lower) / 2 * self.config.start_pose_fraction
+        orientation = p.getQuaternionFromEuler(SUPINE_EULER)
+        for _ in range(20):  # redraw poses whose limbs interpenetrate
+            q = rng.uniform(middle - half, middle + half)
+            self.set_pose([0, 0, 1], orientation, q)
+            if not self.config.self_collision or not self.self_penetrating():
+                break
+        self.set_pose([0, 0, 1 - self.lowest_point() + 0.005], orientation, q)
+        zero = np.zeros(len(self.joint_ids))
+        for _ in range(self.config.settle_steps):
+            self.step(zero)
+        self.time = 0.0
+
+    def inverse_joint_inertia(self) -> np.ndarray:
+        """Joint block (J, J) of the free-floating robot's inverse mass matrix, in JOINT_NAMES order."""
+        c = self.client
+        q = [s[0] for s in p.getJointStates(self.robot, self._joints_by_index, physicsClientId=c)]
+        mass_matrix = np.array(p.calculateMassMatrix(self.robot, q, physicsClientId=c))
+        block = np.linalg.inv(mass_matrix)[6:, 6:]  # skip the 6 floating-base coordinates
+        return block[np.ix_(self._mass_matrix_column, self._mass_matrix_column)]
+
+    def step(self, torque_command: np.ndarray) -> np.ndarray:
+        """Advance one control step. Returns the mean applied torque (N m) after the motor model."""
+        c = self.client
+        applied = np.zeros(len(self.joint_ids))
+        inverse_inertia = self.inverse_joint_inertia()
+        for _ in range(self.config.substeps):
+            qd = np.array([s[1] for s in p.getJointStates(self.robot, self.joint_ids, physicsClientId=c)])
+            torque = joint_table.motor_torque(torque_command, qd, inverse_inertia, self.config.physics_dt)
+            p.setJointMotorControlArray(
+                self.robot, self.joint_ids, p.TORQUE_CONTROL, forces=torque.tolist(), physicsClientId=c
+            )
+            p.stepSimulation(physicsClientId=c)
+            applied += torque
+        self.time += self.config.control_dt
+        return applied / self.config.substeps
+
+    def state(self) -> RobotState:
+        """Read the robot state (one robot: leading axis of length 1)."""
+        c = self.client
+        base_pos, base_orn = p.getBasePositionAndOrientation(self.robot, physicsClientId=c)
+        base_lin, base_ang = p.getBaseVelocity(self.robot, physicsClientId=c)
+        joint_states = p.getJointStates(self.robot, self.joint_ids, physicsClientId=c)
+        links = p.getLinkStates(self.robot, self.link_ids, computeLinkVelocity=1, physicsClientId=c)
+        position = np.array([base_pos] + [s[4] for s in links])
+        orientation = np.array([base_orn] + [s[5] for s in links])
+        linear = np.array([base_lin] + [s[6] for s in links])
+        angular = np.array([base_ang] + [s[7] for s in links])
+        contact = np.zeros(len(BODY_NAMES), dtype=bool)
+        for cp in p.getContactPoints(self.robot, self.plane, physicsClientId=c):
+            contact[self.body_of_link[cp[3] + 1]] = True
+        return RobotState(
+            base_position=np.array([base_pos]),
+            base_orientation=np.array([base_orn]),
+            base_linear_velocity=np.array([base_lin]),
+            base_angular_velocity=np.array([base_ang]),
+            joint_position=np.array([[s[0] for s in joint_states]]),
+            joint_velocity=np.array([[s[1] for s in joint_states]]),
+            body_position=position[None],
+            body_orientation=orientation[None],
+            body_linear_velocity=linear[None],
+            body_angular_velocity=angular[None],
+            body_contact=contact[None],
+            time=np.array([self.time]),
+        )
+
+    def close(self) -> None:
+        if self.client is not None and p.isConnected(self.client):
+            p.disconnect(self.client)
+        self.client = None

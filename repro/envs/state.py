@@ -1,0 +1,105 @@
+"""The robot state that rewards read: named arrays with a leading robot axis, in the world frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from repro.envs.joints import JOINT_NAMES
+
+# Bodies after PyBullet merges fixed links: the root, then the child link of each revolute joint in URDF order.
+# Filled by the simulation from the loaded model; rewards look bodies up by name through `RobotState.body`.
+BODY_NAMES: tuple[str, ...] = (
+    "root_link",
+    "l_hip_1", "l_hip_2", "l_upper_leg", "l_lower_leg", "l_ankle_1", "l_ankle_2",
+    "r_hip_1", "r_hip_2", "r_upper_leg", "r_lower_leg", "r_ankle_1", "r_ankle_2",
+    "torso_1", "torso_2", "chest", "neck_1", "neck_2", "head",
+    "l_shoulder_1", "l_shoulder_2", "l_shoulder_3", "l_elbow_1", "l_forearm", "l_wrist_1", "l_hand",
+    "r_shoulder_1", "r_shoulder_2", "r_shoulder_3", "r_elbow_1", "r_forearm", "r_wrist_1", "r_hand",
+)  # fmt: skip
+BODY_INDEX = {name: i for i, name in enumerate(BODY_NAMES)}
+JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """State of N robots. Positions in m, velocities in m/s and rad/s, quaternions (x, y, z, w); world frame.
+
+    `body_*` arrays are (N, B, ...) over `BODY_NAMES` (index 0 is the root); `joint_*` arrays are (N, J) over
+    `JOINT_NAMES`. `body_contact` is True where the body touches the ground. `time` is seconds into the episode.
+    """
+
+    base_position: np.ndarray  # (N, 3)
+    base_orientation: np.ndarray  # (N, 4)
+    base_linear_velocity: np.ndarray  # (N, 3)
+    base_angular_velocity: np.ndarray  # (N, 3)
+    joint_position: np.ndarray  # (N, J) rad
+    joint_velocity: np.ndarray  # (N, J) rad/s
+    body_position: np.ndarray  # (N, B, 3)
+    body_orientation: np.ndarray  # (N, B, 4)
+    body_linear_velocity: np.ndarray  # (N, B, 3)
+    body_angular_velocity: np.ndarray  # (N, B, 3)
+    body_contact: np.ndarray  # (N, B) bool
+    time: np.ndarray  # (N,) s
+
+    @property
+    def num_robots(self) -> int:
+        return self.base_position.shape[0]
+
+    def body(self, name: str) -> int:
+        """Index of a body by name; unknown names raise with the valid ones."""
+        try:
+            return BODY_INDEX[name]
+        except KeyError:
+            raise KeyError(f"unknown body {name!r}; valid: {', '.join(BODY_NAMES)}") from None
+
+    def joint(self, name: str) -> int:
+        try:
+            return JOINT_INDEX[name]
+        except KeyError:
+            raise KeyError(f"unknown joint {name!r}; valid: {', '.join(JOINT_NAMES)}") from None
+
+    @staticmethod
+    def stack(states: list[RobotState]) -> RobotState:
+        """Concatenate states of several robot groups along the robot axis."""
+        return RobotState(**{f.name: np.concatenate([getattr(s, f.name) for s in states]) for f in fields(RobotState)})
+
+    def select(self, index) -> RobotState:
+        """The robots at `index` (an int, slice or mask), keeping the robot axis."""
+        index = np.atleast_1d(np.arange(self.num_robots)[index])
+        return RobotState(**{f.name: getattr(self, f.name)[index] for f in fields(RobotState)})
+
+
+def rotate(quaternion: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    """Rotate `vector` (..., 3) by unit `quaternion` (..., 4), (x, y, z, w)."""
+    q = quaternion[..., :3]
+    w = quaternion[..., 3:4]
+    t = 2.0 * np.cross(q, vector)
+    return vector + w * t + np.cross(q, t)
+
+
+def conjugate(quaternion: np.ndarray) -> np.ndarray:
+    return quaternion * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of (..., 4) quaternions (x, y, z, w)."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
+def body_axis(state: RobotState, body: str, axis: int) -> np.ndarray:
+    """World direction (N, 3) of a body's local axis (0 = x, 1 = y, 2 = z)."""
+    unit = np.zeros(3)
+    unit[axis] = 1.0
+    return rotate(state.body_orientation[:, state.body(body)], unit)
