@@ -15,7 +15,9 @@ from repro.envs import joints as joint_table
 from repro.envs.model import prepare
 from repro.envs.state import BODY_NAMES, RobotState
 
-SUPINE_EULER = (0.0, np.pi / 2, 0.0)  # rad; puts the iCub on its back (root_link x points backward)
+# The root_link frame of this model: +x to the robot's left, +y up the spine, +z to its front (measured from the
+# hip and neck positions at q = 0; `test_root_frame_axes`). So the identity orientation lies the robot on its back.
+SUPINE_ORIENTATION = (0.0, 0.0, 0.0, 1.0)
 
 
 @contextlib.contextmanager
@@ -141,7 +143,7 @@ class Simulation:
         p.restoreState(self._fresh, physicsClientId=self.client)
         middle = (self.lower + self.upper) / 2
         half = (self.upper - self.lower) / 2 * self.config.start_pose_fraction
-        orientation = p.getQuaternionFromEuler(SUPINE_EULER)
+        orientation = SUPINE_ORIENTATION
         for _ in range(20):  # redraw poses whose limbs interpenetrate
             q = rng.uniform(middle - half, middle + half)
             self.set_pose([0, 0, 1], orientation, q)
