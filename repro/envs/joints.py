@@ -85,12 +85,14 @@ JOINTS: tuple[Joint, ...] = tuple(
 )
 JOINT_NAMES: tuple[str, ...] = tuple(j.name for j in JOINTS)
 STALL_TORQUE = np.array([j.stall_torque for j in JOINTS])  # N m, in JOINT_NAMES order
+# Estimate: dry friction of the harmonic drives as a fraction of stall torque. It holds a relaxed limb under its own
+# weight, as the real (barely backdrivable) drives do; without it a zero-torque robot creeps over the ground.
+FRICTION_FRACTION = 0.05
+FRICTION_TORQUE = FRICTION_FRACTION * STALL_TORQUE  # N m
 NO_LOAD_SPEED = np.array([j.no_load_speed for j in JOINTS])  # rad/s
 
 
-def motor_torque(
-    command: np.ndarray, joint_velocity: np.ndarray, inverse_inertia: np.ndarray, dt: float
-) -> np.ndarray:
+def motor_torque(command: np.ndarray, joint_velocity: np.ndarray, inverse_inertia: np.ndarray, dt: float) -> np.ndarray:
     """Torque a DC motor delivers for a torque `command` (N m) at `joint_velocity` (rad/s).
 
     The DC motor law tau = command - B qd, with back-EMF damping B = stall / no_load_speed per joint: full torque at

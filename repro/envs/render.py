@@ -18,7 +18,5 @@ def render_frame(sim: Simulation, width: int = 320, height: int = 240) -> np.nda
     target, _ = p.getBasePositionAndOrientation(sim.robot, physicsClientId=c)
     view = p.computeViewMatrixFromYawPitchRoll(target, CAMERA_DISTANCE, CAMERA_YAW, CAMERA_PITCH, 0, 2)
     projection = p.computeProjectionMatrixFOV(60, width / height, 0.05, 20.0)
-    image = p.getCameraImage(
-        width, height, view, projection, renderer=p.ER_TINY_RENDERER, physicsClientId=c
-    )[2]
+    image = p.getCameraImage(width, height, view, projection, renderer=p.ER_TINY_RENDERER, physicsClientId=c)[2]
     return np.asarray(image, dtype=np.uint8).reshape(height, width, 4)[..., :3]

@@ -41,7 +41,7 @@ class SimulationConfig:
     substeps: int = 4  # physics steps per control step (60 Hz control)
     self_collision: bool = True
     solver_iterations: int = 50
-    solver_residual_threshold: float = 1e-4
+    solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep
     lateral_friction: float = 0.8
     start_pose_fraction: float = 0.5  # random start angles span this fraction of each joint's range
     settle_steps: int = 90  # control steps with zero torque after placing the robot on the ground
@@ -97,8 +97,13 @@ class Simulation:
         self.body_of_link = np.zeros(p.getNumJoints(self.robot, physicsClientId=c) + 1, dtype=int)
         self.body_of_link[np.array(self.link_ids) + 1] = np.arange(1, len(BODY_NAMES))  # link -1 is the root
         for i in range(p.getNumJoints(self.robot, physicsClientId=c)):
-            p.setJointMotorControl2(self.robot, i, p.VELOCITY_CONTROL, force=0, physicsClientId=c)
             p.changeDynamics(self.robot, i, lateralFriction=config.lateral_friction, physicsClientId=c)
+        # The default velocity motors stay on as dry joint friction (an implicit, stable constraint); the motor
+        # torque is added on top in TORQUE_CONTROL.
+        for joint, friction in zip(self.joint_ids, joint_table.FRICTION_TORQUE, strict=True):
+            p.setJointMotorControl2(
+                self.robot, joint, p.VELOCITY_CONTROL, targetVelocity=0, force=friction, physicsClientId=c
+            )
         p.changeDynamics(self.robot, -1, lateralFriction=config.lateral_friction, physicsClientId=c)
         if config.self_collision:
             self._filter_resting_contacts()
