@@ -1,0 +1,575 @@
+"""The results schema: one module writes, reads and validates what training produces and figures consume.
+
+Layout, one folder per run::
+
+    <results>/<experiment>/<preset>-seed<S>/episodes.csv   one row per (episode, robot, skill)
+    <results>/<experiment>/<preset>-seed<S>/epochs.csv     one row per (episode, epoch, skill)
+    <results>/<experiment>/<preset>-seed<S>/run.json       run metadata (preset, config, versions, status, ...)
+
+Rows are raw and tidy (never aggregated across robots before saving, except the per-epoch quartiles, which
+cannot be rebuilt afterwards). They are appended and flushed as they are produced, so a killed run keeps every
+row written before it died, and `RunWriter.truncate` lets a resumed run continue without lost or duplicated
+rows. This module imports only the standard library, numpy and pandas, so figures can read results without
+the simulator or the trainer.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+# Same names and order as repro.rewards.skills.SKILL_NAMES (simplest skill first); repeated here so that reading
+# results never imports the reward code. tests/test_results.py checks the two agree once both exist.
+SKILL_ORDER = ("roll_over", "kneel", "crouch", "crawl", "stand", "walk")
+
+EPISODES_FILE = "episodes.csv"
+EPOCHS_FILE = "epochs.csv"
+RUN_FILE = "run.json"
+
+EPISODE_COLUMNS = ("experiment", "preset", "seed", "episode", "robot", "skill", "max_reward", "passed", "global_step")
+EPOCH_COLUMNS = ("experiment", "preset", "seed", "episode", "epoch", "skill", "q1", "median", "q3", "max")
+EPISODE_KEY = ("episode", "robot", "skill")
+EPOCH_KEY = ("episode", "epoch", "skill")
+
+RUN_STATUSES = ("running", "finished", "failed")
+# Keys every run.json carries; values may be null while unknown (e.g. wall_time of a run that just started).
+RUN_KEYS = (
+    "experiment",
+    "preset",
+    "seed",
+    "status",
+    "num_robots",
+    "config",
+    "git_commit",
+    "versions",
+    "machine",
+    "wall_time",
+    "steps_per_second",
+)
+
+# Raw skill rewards are in [0, 1]; the slack absorbs float32 rounding in the reward functions.
+REWARD_MIN = 0.0
+REWARD_MAX = 1.0
+REWARD_SLACK = 1e-6
+
+_RUN_FOLDER = re.compile(r"^(?P<preset>[A-Za-z0-9_.-]+?)-seed(?P<seed>\d+)$")
+_INT_COLUMNS = ("seed", "episode", "robot", "epoch", "global_step")
+_FLOAT_COLUMNS = ("max_reward", "q1", "median", "q3", "max")
+_TRUE = ("true", "1")
+_FALSE = ("false", "0")
+
+
+class ResultsError(ValueError):
+    """A results folder, file or row that does not follow the schema; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class RunKey:
+    """Identity of one run: the folder `<experiment>/<preset>-seed<seed>`."""
+
+    experiment: str
+    preset: str
+    seed: int
+
+    def folder(self) -> str:
+        """Return the run's folder path relative to the results root."""
+        return f"{self.experiment}/{self.preset}-seed{self.seed}"
+
+
+@dataclass
+class Results:
+    """Every run's rows and metadata, as loaded from a results folder.
+
+    Attributes:
+        episodes: Rows of every episodes.csv, columns `EPISODE_COLUMNS`.
+        epochs: Rows of every epochs.csv, columns `EPOCH_COLUMNS`.
+        runs: run.json contents by `RunKey`.
+        root: The folder the results were loaded from.
+    """
+
+    episodes: pd.DataFrame
+    epochs: pd.DataFrame
+    runs: dict[RunKey, dict[str, Any]] = field(default_factory=dict)
+    root: Path | None = None
+
+    @property
+    def experiments(self) -> tuple[str, ...]:
+        """Experiment names that have at least one run, sorted."""
+        return tuple(sorted({key.experiment for key in self.runs}))
+
+    def presets(self, experiment: str | None = None) -> tuple[str, ...]:
+        """Presets present (for one experiment, or overall), sorted."""
+        return tuple(sorted({k.preset for k in self.runs if experiment is None or k.experiment == experiment}))
+
+    def select(self, experiment: str | None = None, preset: str | None = None, seed: int | None = None) -> Results:
+        """Return the subset of runs matching every given field."""
+
+        def keep(frame: pd.DataFrame) -> pd.DataFrame:
+            mask = np.ones(len(frame), dtype=bool)
+            for column, value in (("experiment", experiment), ("preset", preset), ("seed", seed)):
+                if value is not None:
+                    mask &= (frame[column] == value).to_numpy()
+            return frame.loc[mask].reset_index(drop=True)
+
+        runs = {
+            k: v
+            for k, v in self.runs.items()
+            if (experiment is None or k.experiment == experiment)
+            and (preset is None or k.preset == preset)
+            and (seed is None or k.seed == seed)
+        }
+        return Results(keep(self.episodes), keep(self.epochs), runs, self.root)
+
+
+def run_dir(results_dir: str | os.PathLike, experiment: str, preset: str, seed: int) -> Path:
+    """Return the folder of one run: `<results_dir>/<experiment>/<preset>-seed<seed>`."""
+    return Path(results_dir) / RunKey(experiment, preset, int(seed)).folder()
+
+
+def parse_run_folder(path: str | os.PathLike) -> RunKey:
+    """Return the `RunKey` of a run folder `<experiment>/<preset>-seed<S>`.
+
+    Raises:
+        ResultsError: The folder name does not have the form `<preset>-seed<S>`.
+    """
+    path = Path(path)
+    match = _RUN_FOLDER.match(path.name)
+    if match is None:
+        raise ResultsError(f"{path}: run folder name must be '<preset>-seed<S>' (e.g. 'cpu-seed0'), got {path.name!r}")
+    return RunKey(path.parent.name, match["preset"], int(match["seed"]))
+
+
+class RunWriter:
+    """Append-only writer of one run's results, used by training and deployment.
+
+    Each `append_*` call validates its rows, writes them in one go and flushes them to disk before returning,
+    so a run killed at any point keeps every row it wrote. The header is written once, when the file is
+    created. run.json is replaced atomically (temporary file + `os.replace`).
+
+    Args:
+        results_dir: The results root folder.
+        experiment: Experiment name (the registry's name, e.g. `full`, `deploy-no-cpg`).
+        preset: Preset name (e.g. `paper`, `cpu`, `smoke`).
+        seed: The run's seed.
+    """
+
+    def __init__(self, results_dir: str | os.PathLike, experiment: str, preset: str, seed: int):
+        self.key = RunKey(str(experiment), str(preset), int(seed))
+        self.path = run_dir(results_dir, experiment, preset, seed)
+        parsed = parse_run_folder(self.path)
+        if parsed != self.key or "/" in self.key.experiment or not self.key.experiment:
+            raise ResultsError(
+                f"{self.path}: experiment {experiment!r} and preset {preset!r} must be plain names "
+                "(letters, digits, '_', '.', '-') so the run folder can be read back"
+            )
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.episodes_path = self.path / EPISODES_FILE
+        self.epochs_path = self.path / EPOCHS_FILE
+        self.run_path = self.path / RUN_FILE
+
+    def append_episodes(self, rows: pd.DataFrame | Sequence[Mapping[str, Any]]) -> int:
+        """Validate and append rows to episodes.csv, flushed before returning.
+
+        Args:
+            rows: Rows with the columns `EPISODE_COLUMNS`; `experiment`, `preset` and `seed` may be left out and
+                are then filled in from this writer.
+
+        Returns:
+            The number of rows written.
+
+        Raises:
+            ResultsError: A row misses a column, has an unknown column or a bad value.
+        """
+        return self._append(self.episodes_path, rows, EPISODE_COLUMNS, EPISODE_KEY)
+
+    def append_epochs(self, rows: pd.DataFrame | Sequence[Mapping[str, Any]]) -> int:
+        """Validate and append rows to epochs.csv, flushed before returning.
+
+        Args:
+            rows: Rows with the columns `EPOCH_COLUMNS`; `experiment`, `preset` and `seed` may be left out.
+
+        Returns:
+            The number of rows written.
+
+        Raises:
+            ResultsError: A row misses a column, has an unknown column or a bad value.
+        """
+        return self._append(self.epochs_path, rows, EPOCH_COLUMNS, EPOCH_KEY)
+
+    def write_run(self, meta: Mapping[str, Any]) -> Path:
+        """Atomically write run.json.
+
+        Args:
+            meta: Every key of `RUN_KEYS` (experiment, preset and seed may be left out and are filled in; values
+                may be None while unknown) plus anything else. `status` is one of `RUN_STATUSES`.
+
+        Returns:
+            The path of run.json.
+
+        Raises:
+            ResultsError: A key is missing, a value is invalid or not JSON-serialisable.
+        """
+        meta = dict(meta)
+        for name, value in (("experiment", self.key.experiment), ("preset", self.key.preset), ("seed", self.key.seed)):
+            meta.setdefault(name, value)
+        validate_run(meta, self.run_path, expected=self.key)
+        try:
+            text = json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n"
+        except (TypeError, ValueError) as error:
+            raise ResultsError(f"{self.run_path}: run metadata is not JSON-serialisable: {error}") from error
+        _atomic_write(self.run_path, text)
+        return self.run_path
+
+    def update_run(self, **changes: Any) -> Path:
+        """Read run.json, apply `changes` (e.g. `status="finished"`) and write it back atomically."""
+        meta = self.read_run()
+        meta.update(changes)
+        return self.write_run(meta)
+
+    def read_run(self) -> dict[str, Any]:
+        """Return run.json's contents.
+
+        Raises:
+            ResultsError: run.json is missing, is not valid JSON or does not follow the schema.
+        """
+        return read_run(self.path)
+
+    def completed_episodes(self) -> tuple[int, ...]:
+        """Return the sorted episode numbers present in episodes.csv (each episode's rows are written at its end)."""
+        frame = _read_table(self.episodes_path, EPISODE_COLUMNS, drop_partial_tail=True)
+        return tuple(int(e) for e in sorted(frame["episode"].unique()))
+
+    def truncate(self, episode: int) -> None:
+        """Drop every row with episode >= `episode` from both CSVs, each file replaced atomically.
+
+        Used by `--resume`: a run restarted from the checkpoint taken at the start of `episode` first removes
+        what the killed run wrote for that episode and later, so the resumed run ends with exactly the rows an
+        uninterrupted run has. An unfinished last line left by a kill is dropped too.
+
+        Args:
+            episode: The first episode to drop.
+        """
+        for path, columns in ((self.episodes_path, EPISODE_COLUMNS), (self.epochs_path, EPOCH_COLUMNS)):
+            if not path.exists():
+                continue
+            frame = _read_table(path, columns, drop_partial_tail=True)
+            kept = frame.loc[frame["episode"] < int(episode)]
+            _atomic_write(path, _to_csv(kept, columns, header=True))
+
+    def _append(
+        self, path: Path, rows: pd.DataFrame | Sequence[Mapping[str, Any]], columns: tuple[str, ...], key: tuple
+    ) -> int:
+        frame = pd.DataFrame(rows).copy() if not isinstance(rows, pd.DataFrame) else rows.copy()
+        if frame.empty:
+            return 0
+        for name, value in (("experiment", self.key.experiment), ("preset", self.key.preset), ("seed", self.key.seed)):
+            if name not in frame.columns:
+                frame[name] = value
+        unknown = sorted(set(frame.columns) - set(columns))
+        if unknown:
+            raise ResultsError(f"{path}: unknown column(s) {unknown}; the columns are {list(columns)}")
+        frame = _coerce(frame, columns, path, first_line=None)
+        _check_identity(frame, self.key, path)
+        _check_unique(frame, key, path)
+        _repair_partial_tail(path)
+        new_file = not path.exists() or path.stat().st_size == 0
+        if not new_file:
+            _check_header(path, columns)
+        text = _to_csv(frame, columns, header=new_file)
+        with open(path, "a", encoding="utf-8", newline="") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        return len(frame)
+
+
+def read_run(run_folder: str | os.PathLike) -> dict[str, Any]:
+    """Return a run folder's run.json, validated.
+
+    Raises:
+        ResultsError: run.json is missing, is not valid JSON or does not follow the schema.
+    """
+    run_folder = Path(run_folder)
+    path = run_folder / RUN_FILE
+    if not path.exists():
+        raise ResultsError(f"{path}: run.json is missing (every run folder has one, written when the run starts)")
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as error:
+        raise ResultsError(f"{path}: not valid JSON: {error}") from error
+    validate_run(meta, path, expected=parse_run_folder(run_folder))
+    return meta
+
+
+def validate_run(meta: Any, source: str | os.PathLike, expected: RunKey | None = None) -> None:
+    """Check run metadata against the schema.
+
+    Args:
+        meta: The decoded run.json.
+        source: The file named in error messages.
+        expected: The run the metadata must describe (its folder), if known.
+
+    Raises:
+        ResultsError: Naming `source` and the problem.
+    """
+    if not isinstance(meta, Mapping):
+        raise ResultsError(f"{source}: run metadata must be a JSON object, got {type(meta).__name__}")
+    missing = [k for k in RUN_KEYS if k not in meta]
+    if missing:
+        raise ResultsError(f"{source}: run metadata misses key(s) {missing}; required keys are {list(RUN_KEYS)}")
+    if meta["status"] not in RUN_STATUSES:
+        raise ResultsError(f"{source}: status {meta['status']!r} is not one of {list(RUN_STATUSES)}")
+    robots = meta["num_robots"]
+    if isinstance(robots, bool) or not isinstance(robots, int) or robots < 1:
+        raise ResultsError(f"{source}: num_robots must be a positive integer, got {robots!r}")
+    seed = meta["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ResultsError(f"{source}: seed must be a non-negative integer, got {seed!r}")
+    for name in ("wall_time", "steps_per_second"):
+        value = meta[name]
+        if value is not None and (not isinstance(value, int | float) or isinstance(value, bool) or value < 0):
+            raise ResultsError(f"{source}: {name} must be a non-negative number or null, got {value!r}")
+    if expected is not None:
+        for name in ("experiment", "preset", "seed"):
+            if meta[name] != getattr(expected, name):
+                raise ResultsError(
+                    f"{source}: {name} is {meta[name]!r} but the run folder says {getattr(expected, name)!r}"
+                )
+
+
+def load_run(run_folder: str | os.PathLike) -> tuple[RunKey, dict[str, Any], pd.DataFrame, pd.DataFrame]:
+    """Load and validate one run folder.
+
+    A run still in progress (status running) loads whatever complete rows exist; an unfinished last line left
+    by a write in progress is ignored.
+
+    Returns:
+        The run's key, its metadata, its episode rows and its epoch rows.
+
+    Raises:
+        ResultsError: Naming the file and the problem.
+    """
+    run_folder = Path(run_folder)
+    key = parse_run_folder(run_folder)
+    meta = read_run(run_folder)
+    running = meta["status"] == "running"
+    episodes = _read_table(run_folder / EPISODES_FILE, EPISODE_COLUMNS, drop_partial_tail=running)
+    epochs = _read_table(run_folder / EPOCHS_FILE, EPOCH_COLUMNS, drop_partial_tail=running)
+    for frame, name, unique in ((episodes, EPISODES_FILE, EPISODE_KEY), (epochs, EPOCHS_FILE, EPOCH_KEY)):
+        _check_identity(frame, key, run_folder / name)
+        _check_unique(frame, unique, run_folder / name)
+    bad_robot = episodes["robot"] >= meta["num_robots"]
+    if bad_robot.any():
+        line = int(np.flatnonzero(bad_robot.to_numpy())[0]) + 2
+        raise ResultsError(
+            f"{run_folder / EPISODES_FILE}: line {line}: robot {int(episodes['robot'][line - 2])} is out of range "
+            f"for num_robots={meta['num_robots']} in run.json"
+        )
+    return key, meta, episodes, epochs
+
+
+def load_results(results_dir: str | os.PathLike, experiments: Iterable[str] | None = None) -> Results:
+    """Load every run under a results folder.
+
+    Args:
+        results_dir: The results root (`<results>/<experiment>/<preset>-seed<S>/`).
+        experiments: Only load these experiments (all when None). Names without results are simply absent.
+
+    Returns:
+        All runs' rows and metadata. Rows are sorted by experiment, preset, seed, episode and then robot or
+        epoch, with skills in `SKILL_ORDER`.
+
+    Raises:
+        ResultsError: The folder is missing, or a run folder, CSV or run.json does not follow the schema.
+    """
+    root = Path(results_dir)
+    if not root.is_dir():
+        raise ResultsError(f"{root}: results folder does not exist (train something first, e.g. `repro run full`)")
+    wanted = None if experiments is None else set(experiments)
+    runs: dict[RunKey, dict[str, Any]] = {}
+    episode_frames, epoch_frames = [], []
+    for experiment_dir in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        if wanted is not None and experiment_dir.name not in wanted:
+            continue
+        for folder in sorted(p for p in experiment_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
+            key, meta, episodes, epochs = load_run(folder)
+            runs[key] = meta
+            episode_frames.append(episodes)
+            epoch_frames.append(epochs)
+    episodes = _concat(episode_frames, EPISODE_COLUMNS, ["experiment", "preset", "seed", "episode", "robot", "skill"])
+    epochs = _concat(epoch_frames, EPOCH_COLUMNS, ["experiment", "preset", "seed", "episode", "epoch", "skill"])
+    return Results(episodes, epochs, runs, root)
+
+
+def validate(results_dir: str | os.PathLike, experiments: Iterable[str] | None = None) -> Results:
+    """Validate a results folder against the schema and return what it holds.
+
+    Same as `load_results`; named for callers (and tests) whose point is the check.
+
+    Raises:
+        ResultsError: Naming the file and the problem.
+    """
+    return load_results(results_dir, experiments)
+
+
+def empty_frame(columns: Sequence[str]) -> pd.DataFrame:
+    """Return an empty frame with the schema's column types."""
+    return _typed(pd.DataFrame({c: pd.Series([], dtype=object) for c in columns}), columns)
+
+
+def _typed(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
+    out = pd.DataFrame(index=frame.index)
+    for column in columns:
+        if column in _INT_COLUMNS:
+            out[column] = frame[column].astype(np.int64)
+        elif column in _FLOAT_COLUMNS:
+            out[column] = frame[column].astype(np.float64)
+        elif column == "passed":
+            out[column] = frame[column].astype(bool)
+        else:
+            out[column] = frame[column].astype(str)
+    return out
+
+
+def _concat(frames: list[pd.DataFrame], columns: Sequence[str], order: list[str]) -> pd.DataFrame:
+    frames = [f for f in frames if not f.empty]
+    if not frames:
+        return empty_frame(columns)
+    frame = pd.concat(frames, ignore_index=True)
+    frame["_skill"] = frame["skill"].map(SKILL_ORDER.index)
+    order = [("_skill" if c == "skill" else c) for c in order]
+    return frame.sort_values(order, kind="stable").drop(columns="_skill").reset_index(drop=True)
+
+
+def _read_table(path: Path, columns: tuple[str, ...], drop_partial_tail: bool) -> pd.DataFrame:
+    """Read one schema CSV; a missing or empty file has no rows."""
+    if not path.exists():
+        return empty_frame(columns)
+    text = path.read_text(encoding="utf-8")
+    if drop_partial_tail and text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    if not text.strip():
+        return empty_frame(columns)
+    try:
+        raw = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, na_filter=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
+        raise ResultsError(f"{path}: malformed CSV: {str(error).strip()}") from error
+    missing = [c for c in columns if c not in raw.columns]
+    if missing:
+        raise ResultsError(f"{path}: missing column(s) {missing}; the columns are {list(columns)}")
+    return _coerce(raw[list(columns)], columns, path, first_line=2)
+
+
+def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_line: int | None) -> pd.DataFrame:
+    """Convert a frame to the schema's types, raising on the first bad value (with its CSV line when known)."""
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise ResultsError(f"{path}: missing column(s) {missing}; the columns are {list(columns)}")
+    frame = frame.reset_index(drop=True)
+
+    def fail(column: str, row: int, problem: str) -> ResultsError:
+        where = f"line {row + first_line}" if first_line is not None else f"row {row}"
+        return ResultsError(f"{path}: {where}: column {column!r} {problem}, got {frame[column].iloc[row]!r}")
+
+    out = pd.DataFrame(index=frame.index)
+    for column in columns:
+        values = frame[column]
+        if column in _INT_COLUMNS:
+            numbers = pd.to_numeric(values, errors="coerce")
+            bad = numbers.isna() | (numbers < 0) | (numbers != np.floor(numbers.fillna(0)))
+            if bad.any():
+                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), "must be a non-negative integer")
+            out[column] = numbers.astype(np.int64)
+        elif column in _FLOAT_COLUMNS:
+            numbers = pd.to_numeric(values, errors="coerce").astype(np.float64)
+            bad = ~np.isfinite(numbers) | (numbers < REWARD_MIN - REWARD_SLACK) | (numbers > REWARD_MAX + REWARD_SLACK)
+            if bad.any():
+                raise fail(
+                    column, int(np.flatnonzero(bad.to_numpy())[0]), f"must be a number in [{REWARD_MIN}, {REWARD_MAX}]"
+                )
+            out[column] = numbers
+        elif column == "passed":
+            text = values.map(lambda v: str(v).strip().lower())
+            bad = ~text.isin(_TRUE + _FALSE)
+            if bad.any():
+                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), "must be True or False")
+            out[column] = text.isin(_TRUE).astype(bool)
+        else:
+            out[column] = values.astype(str)
+    bad_skill = ~out["skill"].isin(SKILL_ORDER)
+    if bad_skill.any():
+        raise fail("skill", int(np.flatnonzero(bad_skill.to_numpy())[0]), f"must be one of {list(SKILL_ORDER)}")
+    if "median" in out.columns:
+        order = (out["q1"] <= out["median"]) & (out["median"] <= out["q3"]) & (out["q3"] <= out["max"])
+        if not order.all():
+            row = int(np.flatnonzero(~order.to_numpy())[0])
+            where = f"line {row + first_line}" if first_line is not None else f"row {row}"
+            values = ", ".join(f"{c}={out[c].iloc[row]!r}" for c in ("q1", "median", "q3", "max"))
+            raise ResultsError(f"{path}: {where}: quartiles must satisfy q1 <= median <= q3 <= max, got {values}")
+    return out
+
+
+def _check_identity(frame: pd.DataFrame, key: RunKey, path: Path) -> None:
+    for name in ("experiment", "preset", "seed"):
+        bad = frame[name] != getattr(key, name)
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            raise ResultsError(
+                f"{path}: row {row}: {name} is {frame[name].iloc[row]!r} but this run is {getattr(key, name)!r}"
+            )
+
+
+def _check_unique(frame: pd.DataFrame, key: tuple, path: Path) -> None:
+    duplicated = frame.duplicated(list(key))
+    if duplicated.any():
+        row = frame.loc[duplicated].iloc[0]
+        where = ", ".join(f"{k}={row[k]}" for k in key)
+        raise ResultsError(f"{path}: duplicate row for ({where}); each ({', '.join(key)}) appears once")
+
+
+def _check_header(path: Path, columns: tuple[str, ...]) -> None:
+    with open(path, encoding="utf-8") as handle:
+        header = handle.readline().rstrip("\r\n").split(",")
+    if tuple(header) != columns:
+        raise ResultsError(f"{path}: header is {header}, expected {list(columns)}; not appending to a foreign file")
+
+
+def _repair_partial_tail(path: Path) -> None:
+    """Cut an unfinished last line (left by a kill mid-write) so the next append starts on a fresh line."""
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with open(path, "rb") as handle:
+        handle.seek(-1, os.SEEK_END)
+        if handle.read(1) == b"\n":
+            return
+    text = path.read_text(encoding="utf-8")
+    _atomic_write(path, text[: text.rfind("\n") + 1])
+
+
+def _to_csv(frame: pd.DataFrame, columns: tuple[str, ...], header: bool) -> str:
+    # repr-precision floats: the CSV round-trips exactly and equal runs give byte-identical files.
+    return frame.loc[:, list(columns)].to_csv(index=False, header=header, lineterminator="\n", float_format=None)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8", newline="") as out:
+            out.write(text)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
