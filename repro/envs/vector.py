@@ -381,21 +381,28 @@ class ProcessPool:
         self.kill()
         raise WorkerError(message, w, doing)
 
+    def _send(self, w: int, message: tuple, doing: str) -> None:
+        try:
+            self.conns[w].send(message)
+        except (BrokenPipeError, ConnectionResetError, EOFError):
+            self.processes[w].join(1.0)
+            self._fail(w, doing, f"{_exit_reason(self.processes[w].exitcode)} before {doing}")
+
     def reset(self, doing: str) -> list[np.ndarray]:
-        for conn in self.conns:
-            conn.send(("reset", None))
+        for w in range(len(self.conns)):
+            self._send(w, ("reset", None), doing)
         results = self._gather(doing)
         if self.transport == "shm":
             return [s.obs.copy() for s in self.shared]
         return results
 
     def step(self, actions: list[np.ndarray], window_end: bool, doing: str) -> list[tuple]:
-        for w, conn in enumerate(self.conns):
+        for w in range(len(self.conns)):
             if self.transport == "shm":
                 self.shared[w].actions[:] = actions[w]
-                conn.send(("step", window_end))
+                self._send(w, ("step", window_end), doing)
             else:
-                conn.send(("step", (actions[w], window_end)))
+                self._send(w, ("step", (actions[w], window_end)), doing)
         results = self._gather(doing)
         if self.transport == "pipe":
             return results

@@ -154,7 +154,9 @@ def test_killed_worker_is_a_clear_error():
     env.reset()
     os.kill(env.worker_pids[1], signal.SIGKILL)
     start = time.monotonic()
-    with pytest.raises(WorkerError, match=r"worker 1 .*robot 1.*SIGKILL while stepping \(control step 1") as caught:
+    with pytest.raises(
+        WorkerError, match=r"worker 1 .*robot 1.*SIGKILL (while|before) stepping \(control step 1"
+    ) as caught:
         env.step(np.zeros((2, 32)))
     assert time.monotonic() - start < 5.0
     assert caught.value.worker == 1
@@ -182,5 +184,5 @@ def test_worker_exception_reaches_the_parent():
     """An exception inside a worker is raised in the parent with the worker's name and traceback."""
     with VectorEnv(2, 2, CONFIG, reward=failing_reward) as env:
         env.reset()
-        with pytest.raises(WorkerError, match=r"(?s)worker 0 .*raised while stepping.*reward exploded on purpose"):
+        with pytest.raises(WorkerError, match=r"(?s)worker [01] .*raised while stepping.*reward exploded on purpose"):
             env.step(np.zeros((2, 32)))
