@@ -118,7 +118,8 @@ def prepare(cache: Path | None = None) -> PreparedModel:
     source = source_urdf_path()
     share_dir = source.parents[2]
     text = source.read_bytes()
-    digest = hashlib.sha256(text + PREPARATION_VERSION.encode() + str(HULL_VERTICES).encode()).hexdigest()[:12]
+    key = f"{PREPARATION_VERSION}|{HULL_VERTICES}|{share_dir}".encode()  # the render model points into share_dir
+    digest = hashlib.sha256(text + key).hexdigest()[:12]
     folder = (cache or cache_root()) / f"{ROBOT_NAME}-{digest}"
     model = PreparedModel(folder / "train.urdf", folder / "render.urdf", source)
     if model.train_urdf.exists() and model.render_urdf.exists():

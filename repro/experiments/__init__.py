@@ -1,0 +1,1 @@
+"""Named experiments, presets, training through rl_games, deployment tests and rendering."""

@@ -1,0 +1,73 @@
+"""The named experiments: the paper's full method, each ablation, and the deployment tests. Import-light (no simulator)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment. Training experiments train; deployment experiments evaluate another's checkpoint.
+
+    The switches describe the environment the policy runs in: for a training experiment while it trains, for a
+    deployment experiment at deployment (its policy was trained by `evaluates`, with that experiment's switches).
+    """
+
+    name: str
+    summary: str  # one line: what it changes
+    tags: tuple[str, ...]
+    reward: str = "graph"  # a reward structure name from repro.rewards.structures
+    ego_centric: bool = True
+    cpg: bool = True
+    clamp: bool = True
+    evaluates: str | None = None  # deployment: the training experiment whose checkpoint is played
+
+    @property
+    def is_deployment(self) -> bool:
+        return self.evaluates is not None
+
+
+class Registry(dict):
+    """Experiments by name; duplicates refused, unknown names answered with the valid ones."""
+
+    def add(self, experiment: Experiment) -> None:
+        if experiment.name in self:
+            raise ValueError(f"duplicate experiment name {experiment.name!r}")
+        if experiment.evaluates is not None and experiment.evaluates not in self:
+            raise ValueError(f"{experiment.name!r} evaluates unknown experiment {experiment.evaluates!r}")
+        self[experiment.name] = experiment
+
+    def get_experiment(self, name: str) -> Experiment:
+        if name not in self:
+            raise KeyError(f"unknown experiment {name!r}; valid experiments: {', '.join(self)}")
+        return self[name]
+
+    def tagged(self, tag: str) -> list[Experiment]:
+        return [e for e in self.values() if tag in e.tags]
+
+    @property
+    def training(self) -> list[Experiment]:
+        return [e for e in self.values() if not e.is_deployment]
+
+    @property
+    def deployment(self) -> list[Experiment]:
+        return [e for e in self.values() if e.is_deployment]
+
+
+EXPERIMENTS = Registry()
+for _experiment in (
+    Experiment("full", "the paper's method: graph reward, ego-centric observation, CPG, action clamping", ("method",)),
+    Experiment("single", "one reward for the final goal (walk) alone", ("ablation", "reward-structure"), "single"),
+    Experiment("sum", "all six skill rewards added, no structure", ("ablation", "reward-structure"), "sum"),
+    Experiment("linear", "a linear chain roll->kneel->crouch->crawl->stand->walk", ("ablation", "reward-structure"),
+               "linear"),  # fmt: skip
+    Experiment("tree", "a tree of paths to separate end goals, no merging", ("ablation", "reward-structure"), "tree"),
+    Experiment("no-ego", "world-frame observation instead of ego-centric", ("ablation",), ego_centric=False),
+    Experiment("no-cpg", "no CPG signals while training (observation slot zeroed)", ("ablation",), cpg=False),
+    Experiment("no-clamp", "full torque from the first step (no action clamping)", ("ablation",), clamp=False),
+    Experiment("deploy-no-cpg", "the trained full policy deployed with the CPG signals removed", ("deploy",),
+               cpg=False, evaluates="full"),  # fmt: skip
+    Experiment("deploy-no-clamp", "the trained full policy deployed without action clamping", ("deploy",),
+               clamp=False, evaluates="full"),  # fmt: skip
+):
+    EXPERIMENTS.add(_experiment)

@@ -1,0 +1,338 @@
+"""The one module that talks to rl_games: builds the params tree from a preset, trains, records, checkpoints."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import random
+import subprocess
+import time
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from rl_games.common.algo_observer import AlgoObserver
+
+from repro.envs.icub_env import EnvConfig
+from repro.envs.simulation import SimulationConfig
+from repro.experiments.presets import Preset
+from repro.experiments.recording import EpisodeRecorder
+from repro.experiments.registry import Experiment
+from repro.results import RunWriter
+
+RL_GAMES_ENV = "repro_icub"
+CHECKPOINTS = "checkpoints"
+VERSIONED_PACKAGES = ("repro", "torch", "rl-games", "pybullet", "gymnasium", "numpy", "pandas", "icub-models", "ray")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that identifies one run. `seed` feeds rl_games, numpy, torch, Python's random and the robots."""
+
+    experiment: Experiment
+    preset: Preset
+    seed: int = 0
+    results_dir: Path = Path("results")
+    backend: str = "process"  # simulation workers: "process" or "ray"
+    ray_address: str | None = None
+
+    @property
+    def writer(self) -> RunWriter:
+        return RunWriter(self.results_dir, self.experiment.name, self.preset.name, self.seed)
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.writer.path / CHECKPOINTS
+
+
+def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
+    """The environment of an experiment at a preset: the experiment's switches, the preset's episode length."""
+    simulation = SimulationConfig()
+    if preset.settle_steps is not None:
+        simulation = dataclasses.replace(simulation, settle_steps=preset.settle_steps)
+    return EnvConfig(
+        episode_steps=preset.episode_steps,
+        ego_centric=experiment.ego_centric,
+        cpg=experiment.cpg,
+        clamp=experiment.clamp,
+        simulation=simulation,
+    )
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The learner's RNG seed at the start of `episode`: a resumed run restarts from exactly this state."""
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
+    """The rl_games params tree for a run, built from the preset (no YAML copies per ablation)."""
+    preset, ppo = spec.preset, spec.preset.ppo
+    name = f"{spec.experiment.name}-{preset.name}-seed{spec.seed}"
+    return {
+        "seed": spec.seed,
+        "algo": {"name": "a2c_continuous"},
+        "model": {"name": "continuous_a2c_logstd"},
+        "network": {
+            "name": "actor_critic",
+            "separate": False,
+            "space": {
+                "continuous": {
+                    "mu_activation": "None",
+                    "sigma_activation": "None",
+                    "mu_init": {"name": "default"},
+                    "sigma_init": {"name": "const_initializer", "val": 0},
+                    "fixed_sigma": True,
+                }
+            },
+            "mlp": {
+                "units": list(preset.units),
+                "activation": preset.activation,
+                "d2rl": False,
+                "initializer": {"name": "default"},
+                "regularizer": {"name": "None"},
+            },
+        },
+        "config": {
+            "name": name,
+            "full_experiment_name": name,
+            "train_dir": str(spec.writer.path / "rl_games"),  # rl_games' own TensorBoard summaries live here
+            "env_name": RL_GAMES_ENV,
+            "env_config": {
+                "num_robots": preset.num_robots,
+                "num_workers": preset.num_workers,
+                "env_config": env_config(spec.experiment, preset),
+                "reward": spec.experiment.reward,
+                "seed": spec.seed,
+                "start_episode": start_episode,
+                "backend": spec.backend,
+                "ray_address": spec.ray_address,
+            },
+            "device": "cpu",
+            "device_name": "cpu",
+            "torch_compile": False,
+            "multi_gpu": False,
+            "ppo": True,
+            "mixed_precision": ppo.mixed_precision,
+            "normalize_input": ppo.normalize_input,
+            "normalize_value": ppo.normalize_value,
+            "value_bootstrap": ppo.value_bootstrap,
+            "normalize_advantage": ppo.normalize_advantage,
+            "num_actors": preset.num_robots,
+            "reward_shaper": {"scale_value": ppo.reward_scale},
+            "gamma": preset.gamma,
+            "tau": ppo.tau,
+            "learning_rate": preset.learning_rate,
+            "lr_schedule": ppo.lr_schedule,
+            "kl_threshold": ppo.kl_threshold,
+            "score_to_win": float("inf"),  # HumanoidPPO stops at 20000; a developmental run always runs its episodes
+            "max_epochs": preset.max_epochs,
+            "save_best_after": preset.max_epochs + 1,  # checkpoints are ours, one per episode
+            "save_frequency": 0,
+            "print_stats": False,
+            "grad_norm": ppo.grad_norm,
+            "entropy_coef": ppo.entropy_coef,
+            "truncate_grads": ppo.truncate_grads,
+            "e_clip": ppo.e_clip,
+            "horizon_length": preset.horizon_length,
+            "minibatch_size": preset.minibatch_size,
+            "mini_epochs": ppo.mini_epochs,
+            "critic_coef": ppo.critic_coef,
+            "clip_value": ppo.clip_value,
+            "seq_length": ppo.seq_length,
+            "bounds_loss_coef": ppo.bounds_loss_coef,
+        },
+    }
+
+
+def jsonable(value: Any) -> Any:
+    """Dataclasses and paths as plain JSON values (for run.json)."""
+    if dataclasses.is_dataclass(value):
+        return {k: jsonable(v) for k, v in dataclasses.asdict(value).items()}
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    return value
+
+
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent)  # fmt: skip
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def versions() -> dict[str, str | None]:
+    found = {}
+    for package in VERSIONED_PACKAGES:
+        try:
+            found[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            found[package] = None
+    return found
+
+
+def machine() -> dict[str, Any]:
+    import os
+
+    return {"node": platform.node(), "processor": platform.machine(), "cpus": os.cpu_count(),
+            "python": platform.python_version(), "system": platform.platform()}  # fmt: skip
+
+
+def run_metadata(spec: RunSpec, params: dict, status: str, **extra) -> dict[str, Any]:
+    return {
+        "experiment": spec.experiment.name,
+        "preset": spec.preset.name,
+        "seed": spec.seed,
+        "status": status,
+        "num_robots": spec.preset.num_robots,
+        "episodes": spec.preset.episodes,
+        "config": jsonable({"experiment": spec.experiment, "preset": spec.preset, "rl_games": params}),
+        "git_commit": git_commit(),
+        "versions": versions(),
+        "machine": machine(),
+        "wall_time": None,
+        "steps_per_second": None,
+        **extra,
+    }
+
+
+def latest_checkpoint(spec: RunSpec) -> tuple[int, Path] | None:
+    """(episode to start at, checkpoint file) of the newest per-episode checkpoint of a run, if any."""
+    found = sorted(spec.checkpoint_dir.glob("episode*.pth"))
+    if not found:
+        return None
+    return int(found[-1].stem.removeprefix("episode")), found[-1]
+
+
+class TrainingObserver(AlgoObserver):
+    """Feeds rl_games' per-step infos to the recorder; checkpoints and reseeds at every episode boundary."""
+
+    def __init__(self, spec: RunSpec, recorder: EpisodeRecorder, start_episode: int):
+        super().__init__()
+        self.spec = spec
+        self.recorder = recorder
+        self.start_episode = start_episode
+        self.ended_in_epoch: int | None = None
+        self.resumed = start_episode > 0
+        self.algo = None
+
+    def after_init(self, algo):
+        self.algo = algo
+        seed_everything(episode_seed(self.spec.seed, self.start_episode))  # last RNG use before the first rollout
+
+    def process_infos(self, infos, done_indices):
+        if self.resumed:  # rl_games restores the optimizer (and its lr) but starts its own lr variable afresh
+            self.algo.last_lr = self.algo.optimizer.param_groups[0]["lr"]
+            self.resumed = False
+        skills = {k: _numpy(v) for k, v in infos["skill_rewards"].items()}
+        ended = self.recorder.record(skills)
+        if ended is not None:
+            self.ended_in_epoch = ended
+
+    def after_print_stats(self, frame, epoch_num, total_time):
+        writer = getattr(self.algo, "writer", None)
+        if writer is not None:
+            for skill, best in zip(self.recorder.skills, self.recorder.best, strict=True):
+                writer.add_scalar(f"skills/{skill}_best", best, frame)
+        if self.ended_in_epoch is None:
+            return
+        next_episode = self.ended_in_epoch + 1
+        self.ended_in_epoch = None
+        self.spec.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        self.algo.save(str(self.spec.checkpoint_dir / f"episode{next_episode:04d}"))
+        self.spec.writer.update_run(episodes_done=next_episode, steps_per_second=self.recorder.progress.steps_per_second)
+        seed_everything(episode_seed(self.spec.seed, next_episode))
+
+
+def _numpy(value) -> np.ndarray:
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu().numpy()
+    return np.asarray(value)
+
+
+def train(spec: RunSpec, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Train one experiment at one preset; returns the final run metadata.
+
+    A finished run is not retrained. An unfinished one needs `resume=True`: it restarts from the last per-episode
+    checkpoint after dropping the rows of the episodes that follow it, so no row is lost or written twice.
+    """
+    from rl_games.torch_runner import Runner
+
+    from repro.envs.rlgames_adapter import register
+    from repro.rewards.skills import PASSING_SCORES
+
+    if spec.experiment.is_deployment:
+        raise ValueError(f"{spec.experiment.name!r} is a deployment experiment: evaluate it, do not train it")
+    writer = spec.writer
+    start_episode, checkpoint = 0, None
+    if writer.run_path.exists():
+        status = writer.read_run()["status"]
+        if status == "finished":
+            return writer.read_run()
+        if not resume:
+            raise FileExistsError(
+                f"{writer.path} holds an unfinished run (status {status}); pass --resume to continue it "
+                "or remove the folder to start over"
+            )
+        found = latest_checkpoint(spec)
+        if found is not None:
+            start_episode, checkpoint = found
+    writer.truncate(start_episode)
+
+    params = rl_games_params(spec, start_episode)
+    writer.write_run(run_metadata(spec, params, "running", episodes_done=start_episode, started=time.time()))
+    register()
+    recorder = EpisodeRecorder(writer, spec.preset.num_robots, spec.preset.episode_steps,
+                               spec.preset.horizon_length, PASSING_SCORES, spec.preset.episodes,
+                               start_episode=start_episode, progress=progress)  # fmt: skip
+    observer = TrainingObserver(spec, recorder, start_episode)
+    runner = Runner(algo_observer=observer)
+    runner.load({"params": params})
+    start = time.perf_counter()
+    try:
+        if not recorder.done:
+            runner.run({"train": True, "play": False, "checkpoint": str(checkpoint) if checkpoint else None,
+                        "sigma": None})  # fmt: skip
+    except BaseException:
+        writer.update_run(status="failed")
+        raise
+    finally:
+        recorder.close()
+        _close_env(observer.algo)
+    wall = time.perf_counter() - start
+    return _finish(writer, wall, recorder.progress.steps_per_second)
+
+
+def _finish(writer: RunWriter, wall_time: float, steps_per_second: float) -> dict[str, Any]:
+    meta = writer.read_run()
+    meta.update(status="finished", wall_time=(meta.get("wall_time") or 0.0) + wall_time,
+                steps_per_second=steps_per_second, finished=time.time())  # fmt: skip
+    writer.write_run(meta)
+    return meta
+
+
+def _close_env(algo) -> None:
+    env = getattr(algo, "vec_env", None) if algo is not None else None
+    if env is not None and hasattr(env, "close"):
+        env.close()
+
+
+def describe(spec: RunSpec) -> str:
+    return json.dumps(jsonable(rl_games_params(spec)), indent=2)
