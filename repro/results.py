@@ -514,7 +514,7 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
         if not order.all():
             row = int(np.flatnonzero(~order.to_numpy())[0])
             where = f"line {row + first_line}" if first_line is not None else f"row {row}"
-            values = ", ".join(f"{c}={out[c].iloc[row]!r}" for c in ("q1", "median", "q3", "max"))
+            values = ", ".join(f"{c}={float(out[c].iloc[row])!r}" for c in ("q1", "median", "q3", "max"))
             raise ResultsError(f"{path}: {where}: quartiles must satisfy q1 <= median <= q3 <= max, got {values}")
     return out
 

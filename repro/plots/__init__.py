@@ -1,0 +1,61 @@
+"""Figures drawn from results/ alone: never imports the simulator, the trainer or the experiment registry.
+
+The experiment groupings below mirror the registry's fixed names (repro.experiments), repeated here so that
+drawing figures stays import-light; `repro.plots.figures.main` draws every figure it has data for.
+"""
+
+from repro.results import SKILL_ORDER
+
+TRAINING_EXPERIMENTS = ("full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp")
+STRUCTURE_ABLATIONS = ("single", "sum", "linear", "tree")  # drawn against "full" on shared axes
+DEPLOYMENT_EXPERIMENTS = ("deploy-no-cpg", "deploy-no-clamp")  # evaluated from a trained "full" checkpoint
+REFERENCE_EXPERIMENT = "full"
+
+# What each experiment changes relative to the full method, in the paper's words; used in figure titles.
+EXPERIMENT_TITLES = {
+    "full": "graph reward, ego-centric representation, CPG signal and action clamping",
+    "single": "single reward for the final goal",
+    "sum": "sum of all skill rewards",
+    "linear": "linear list reward (roll over, kneel, crouch, crawl, stand, walk)",
+    "tree": "tree-structured reward",
+    "no-ego": "without ego-centric representation (world frame)",
+    "no-cpg": "without CPG signal",
+    "no-clamp": "without action clamping",
+    "deploy-no-cpg": "trained full model, CPG signal removed at deployment",
+    "deploy-no-clamp": "trained full model, action clamping removed at deployment",
+}
+
+SKILL_LABELS = {skill: skill.replace("_", " ") for skill in SKILL_ORDER}
+
+# One fixed colour per skill and per experiment, the same in every figure (matplotlib's tab10 hues).
+SKILL_COLOURS = {
+    "roll_over": "#1f77b4",
+    "kneel": "#ff7f0e",
+    "crouch": "#2ca02c",
+    "crawl": "#d62728",
+    "stand": "#9467bd",
+    "walk": "#8c564b",
+}
+EXPERIMENT_COLOURS = {
+    "full": "#000000",
+    "single": "#e377c2",
+    "sum": "#bcbd22",
+    "linear": "#17becf",
+    "tree": "#ff7f0e",
+    "no-ego": "#1f77b4",
+    "no-cpg": "#2ca02c",
+    "no-clamp": "#d62728",
+    "deploy-no-cpg": "#2ca02c",
+    "deploy-no-clamp": "#d62728",
+}
+
+__all__ = [
+    "DEPLOYMENT_EXPERIMENTS",
+    "EXPERIMENT_COLOURS",
+    "EXPERIMENT_TITLES",
+    "REFERENCE_EXPERIMENT",
+    "SKILL_COLOURS",
+    "SKILL_LABELS",
+    "STRUCTURE_ABLATIONS",
+    "TRAINING_EXPERIMENTS",
+]

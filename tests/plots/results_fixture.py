@@ -1,0 +1,72 @@
+"""Fixture runs written through RunWriter from seeded random rows (not numbers pretending to be a run)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from repro.results import SKILL_ORDER, RunWriter
+
+FIXTURE_ROBOTS = 5
+FIXTURE_EPISODES = 12
+FIXTURE_EPOCHS = 9
+FIXTURE_PASSING_SCORE = 0.5  # the fixture's own threshold for its `passed` flags
+FIXTURE_EXPERIMENTS = ("full", "single", "linear", "no-cpg", "deploy-no-cpg", "deploy-no-clamp")
+FIXTURE_DEPLOY_EPISODES = 2
+HUMP_FLOOR = 0.2  # fraction of the peak reward level at the first and last episodes
+
+
+def fake_run(writer: RunWriter, rng: np.random.Generator, episodes: int, robots: int, epochs: int) -> None:
+    """Write one run: per-robot epoch means are random, episode maxima and epoch quartiles derive from them."""
+    writer.write_run(
+        {
+            "status": "running",
+            "num_robots": robots,
+            "config": {"fixture": True},
+            "git_commit": None,
+            "versions": {},
+            "machine": "test",
+            "wall_time": None,
+            "steps_per_second": None,
+        }
+    )
+    # Skills later in the order rise later and lower, like a curriculum, so windows and orders are non-trivial.
+    ceiling = np.linspace(1.0, 0.4, len(SKILL_ORDER))
+    step = 0
+    for episode in range(episodes):
+        # Rewards rise then fall again, so the best episode is not simply the last one.
+        progress = HUMP_FLOOR + (1 - HUMP_FLOOR) * np.sin(np.pi * (episode + 0.5) / episodes)
+        means = rng.uniform(0, 1, size=(epochs, robots, len(SKILL_ORDER))) * ceiling * progress
+        epoch_rows = []
+        for epoch in range(epochs):
+            for k, skill in enumerate(SKILL_ORDER):
+                values = means[epoch, :, k]
+                q1, median, q3 = np.quantile(values, [0.25, 0.5, 0.75])
+                epoch_rows.append(
+                    {
+                        "episode": episode,
+                        "epoch": epoch,
+                        "skill": skill,
+                        "q1": q1,
+                        "median": median,
+                        "q3": q3,
+                        "max": values.max(),
+                    }
+                )
+        writer.append_epochs(epoch_rows)
+        step += epochs * robots
+        maxima = means.max(axis=0) * rng.uniform(1.0, 1.2, size=(robots, len(SKILL_ORDER)))
+        maxima = np.minimum(maxima, 1.0)
+        writer.append_episodes(
+            pd.DataFrame(
+                {
+                    "episode": episode,
+                    "robot": np.repeat(np.arange(robots), len(SKILL_ORDER)),
+                    "skill": np.tile(SKILL_ORDER, robots),
+                    "max_reward": maxima.ravel(),
+                    "passed": maxima.ravel() >= FIXTURE_PASSING_SCORE,
+                    "global_step": step,
+                }
+            )
+        )
+    writer.update_run(status="finished", wall_time=1.0, steps_per_second=float(step))

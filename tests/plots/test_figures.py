@@ -1,0 +1,261 @@
+"""Figures drawn from a fixture results folder: every file is written and the drawn data are the fixture's."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.axes import Axes
+from results_fixture import FIXTURE_EPISODES, FIXTURE_EPOCHS, FIXTURE_ROBOTS, fake_run
+
+from repro.plots import figures
+from repro.results import SKILL_ORDER, ResultsError, RunWriter, load_results
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def raw(results_dir, experiment: str, name: str) -> pd.DataFrame:
+    """A fixture CSV read directly with pandas (not through repro.results)."""
+    return pd.read_csv(results_dir / experiment / "smoke-seed0" / name)
+
+
+def lines_by_gid(ax: Axes) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Median lines of an Axes by gid, as (x, y) arrays."""
+    return {line.get_gid(): (np.asarray(line.get_xdata()), np.asarray(line.get_ydata())) for line in ax.lines}
+
+
+def bands_by_gid(ax: Axes) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Shaded bands of an Axes by gid, as (x, lowest y, highest y) of their polygons at each x."""
+    out = {}
+    for collection in ax.collections:
+        vertices = np.concatenate([path.vertices for path in collection.get_paths()])
+        xs = np.unique(vertices[:, 0])
+        low = np.array([vertices[vertices[:, 0] == x, 1].min() for x in xs])
+        high = np.array([vertices[vertices[:, 0] == x, 1].max() for x in xs])
+        out[collection.get_gid()] = (xs, low, high)
+    return out
+
+
+def assert_curves(ax: Axes, expected: dict[str, pd.DataFrame], x: str) -> None:
+    """Each gid's line is the expected median and its band spans the expected q1 to q3."""
+    lines, bands = lines_by_gid(ax), bands_by_gid(ax)
+    assert set(lines) == set(expected) == set(bands)
+    for gid, want in expected.items():
+        want = want.sort_values(x)
+        np.testing.assert_array_equal(lines[gid][0], want[x])
+        np.testing.assert_allclose(lines[gid][1], want["median"], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(bands[gid][0], want[x])
+        np.testing.assert_allclose(bands[gid][1], want["q1"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(bands[gid][2], want["q3"], rtol=0, atol=1e-12)
+
+
+def quartiles_by_episode(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Independent quartiles of max_reward across robots per episode (numpy percentiles)."""
+    rows = [
+        {"episode": e, "q1": np.percentile(v, 25), "median": np.percentile(v, 50), "q3": np.percentile(v, 75)}
+        for e, v in episodes.groupby("episode")["max_reward"]
+    ]
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="module")
+def results(results_dir):
+    """The fixture results, loaded."""
+    return load_results(results_dir)
+
+
+def test_main_writes_every_figure_it_has_data_for(results_dir, tmp_path):
+    """main writes the PNGs and the Markdown table for the fixture's experiments and says what it skipped."""
+    messages = []
+    written = figures.main(results_dir, tmp_path / "figures", log=messages.append)
+    names = sorted(p.name for p in written)
+    expected = [f"training_{n}.png" for n in ("full", "single", "linear", "no-cpg")]
+    expected += ["ablation_structures.png", "deployment.png", "skill_acquisition.md"]
+    assert [n for n in names if n in expected] == sorted(expected)
+    for path in written:
+        assert path.exists() and path.stat().st_size > 0
+        if path.suffix == ".png":
+            assert path.read_bytes()[:8] == PNG_MAGIC
+    for missing in ("sum", "tree", "no-ego", "no-clamp"):
+        assert any(f"training_{missing}.png" in m for m in messages)
+        assert not (tmp_path / "figures" / f"training_{missing}.png").exists()
+
+
+def test_training_figure_draws_the_fixture(results_dir, results):
+    """Panels (a)-(d) of the training figure plot the fixture's quartiles over episodes and within the best one."""
+    fig = figures.training_figure(results, "full")
+    ax_a, ax_b, ax_c, ax_d = fig.axes[:4]
+    episodes, epochs = raw(results_dir, "full", "episodes.csv"), raw(results_dir, "full", "epochs.csv")
+    per_skill = {s: quartiles_by_episode(episodes[episodes["skill"] == s]) for s in SKILL_ORDER}
+    assert_curves(ax_a, per_skill, "episode")
+    assert_curves(ax_c, {s: q[q["episode"] <= 10] for s, q in per_skill.items()}, "episode")
+    assert ax_c.get_xlim() == (0, 10)
+
+    scores = episodes.groupby(["episode", "skill"])["max_reward"].median().groupby("episode").sum()
+    best = int(scores.idxmax())
+    assert best != episodes["episode"].max()  # the fixture peaks mid-run, so "best" differs from "last"
+    assert f"episode {best}" in ax_b.get_title()
+    within = epochs[epochs["episode"] == best]
+    assert_curves(ax_b, {s: within[within["skill"] == s] for s in SKILL_ORDER}, "epoch")
+    first, last = (int(round(v)) for v in ax_d.get_xlim())
+    assert f"epochs {first}-{last}" in ax_d.get_title()
+    assert 0 <= first <= last < FIXTURE_EPOCHS
+    window = within[within["epoch"].between(first, last)]
+    assert_curves(ax_d, {s: window[window["skill"] == s] for s in SKILL_ORDER}, "epoch")
+
+
+def test_every_figure_states_preset_and_robots(results):
+    """Each figure's title (and the table's caption) states the preset and the number of robots."""
+    drawn = [figures.training_figure(results, "no-cpg"), figures.ablation_figure(results)]
+    drawn.append(figures.deployment_figure(results))
+    for fig in drawn:
+        title = fig.get_suptitle()
+        assert "preset smoke" in title and f"{FIXTURE_ROBOTS} robots" in title and "not paper scale" in title
+    caption = figures.skill_acquisition_markdown(results)
+    assert "preset smoke" in caption and f"{FIXTURE_ROBOTS} robots" in caption
+
+
+def test_ablation_figure_compares_structures_per_skill(results_dir, results):
+    """Each skill panel of the ablation figure plots full and every structure ablation present, on shared axes."""
+    fig = figures.ablation_figure(results)
+    axes = fig.axes[: len(SKILL_ORDER)]
+    for ax, skill in zip(axes, SKILL_ORDER, strict=True):
+        expected = {}
+        for name in ("full", "single", "linear"):
+            episodes = raw(results_dir, name, "episodes.csv")
+            expected[name] = quartiles_by_episode(episodes[episodes["skill"] == skill])
+        assert_curves(ax, expected, "episode")
+        assert ax.get_title() == skill.replace("_", " ")
+        assert ax.get_ylim() == axes[0].get_ylim() and ax.get_xlim() == axes[0].get_xlim()
+    handles, labels = axes[0].get_legend_handles_labels()
+    assert labels == ["full", "single", "linear"]
+
+
+def test_deployment_figure_ratios_and_progressions(results_dir, results):
+    """Deployment bars are deployed/full median max reward per skill; top panels show each run's last episode."""
+    fig = figures.deployment_figure(results)
+    top, bottom = fig.axes[:3], fig.axes[3]
+    full = raw(results_dir, "full", "episodes.csv")
+    reference = full[full["episode"] == FIXTURE_EPISODES - 1]
+    for name in ("deploy-no-cpg", "deploy-no-clamp"):
+        deployed = raw(results_dir, name, "episodes.csv")
+        bars = [p for p in bottom.patches if p.get_gid() == name]
+        assert len(bars) == len(SKILL_ORDER)
+        for bar, skill in zip(bars, SKILL_ORDER, strict=True):
+            want = np.median(deployed[deployed["skill"] == skill]["max_reward"]) / np.median(
+                reference[reference["skill"] == skill]["max_reward"]
+            )
+            assert bar.get_height() == pytest.approx(want)
+    stars = [line for line in bottom.lines if line.get_gid() == "paper:deploy-no-clamp"]
+    assert sorted(float(s.get_ydata()[0]) for s in stars) == [0.83, 0.90]
+    for ax, name in zip(top, ("full", "deploy-no-cpg", "deploy-no-clamp"), strict=True):
+        epochs = raw(results_dir, name, "epochs.csv")
+        last = epochs[epochs["episode"] == epochs["episode"].max()]
+        assert_curves(ax, {s: last[last["skill"] == s] for s in SKILL_ORDER}, "epoch")
+        assert ax.get_title().startswith(name)
+
+
+def test_skill_acquisition_table_matches_fixture(results_dir, results):
+    """The Markdown table gives, per experiment and skill, the first episode where half the robots passed."""
+    text = figures.skill_acquisition_markdown(results)
+    rows = [line.strip("|").split("|") for line in text.splitlines() if line.startswith("| ")]
+    header = [c.strip() for c in rows[0]]
+    assert header == ["skill", "paper (full)", "full", "single", "linear", "no-cpg"]
+    body = {r[0].strip(): [c.strip() for c in r[1:]] for r in rows[1:]}
+    assert [body[s.replace("_", " ")][0] for s in SKILL_ORDER] == ["2", "4", "5", "5", "10", "15-53 (refined)"]
+    for column, name in enumerate(header[2:], start=1):
+        episodes = raw(results_dir, name, "episodes.csv")
+        for skill in SKILL_ORDER:
+            share = episodes[episodes["skill"] == skill].groupby("episode")["passed"].mean()
+            reached = share.index[share.to_numpy() >= 0.5]
+            want = str(int(reached.min())) if len(reached) else "never"
+            assert body[skill.replace("_", " ")][column] == want
+        assert body["episodes recorded"][column] == str(FIXTURE_EPISODES)
+
+
+def test_run_in_progress_draws_the_episodes_it_has(tmp_path):
+    """A running run with epoch rows only, and one with a half-written last line, still get their figures."""
+    rng = np.random.default_rng(7)
+    starting = RunWriter(tmp_path, "full", "smoke", 0)
+    fake_run(starting, rng, episodes=1, robots=3, epochs=4)
+    episodes_csv = starting.episodes_path
+    episodes_csv.write_text(episodes_csv.read_text().splitlines()[0] + "\n")  # episode 0 not finished yet
+    starting.update_run(status="running")
+    fig = figures.training_figure(load_results(tmp_path), "full")
+    ax_a, ax_b = fig.axes[:2]
+    assert not ax_a.lines and "in progress" in ax_b.get_title() and len(ax_b.lines) == len(SKILL_ORDER)
+    assert "[running]" in fig.get_suptitle()
+
+    other = RunWriter(tmp_path, "no-cpg", "smoke", 0)
+    fake_run(other, rng, episodes=3, robots=3, epochs=4)
+    other.update_run(status="running")
+    with open(other.episodes_path, "a") as handle:
+        handle.write("no-cpg,smoke,0,3,0,roll_")
+    written = figures.main(tmp_path, tmp_path / "out", log=lambda m: None)
+    assert {"training_full.png", "training_no-cpg.png"} <= {p.name for p in written}
+    no_cpg = figures.training_figure(load_results(tmp_path), "no-cpg")
+    np.testing.assert_array_equal(lines_by_gid(no_cpg.axes[0])["walk"][0], [0, 1, 2])
+
+
+def test_bad_input_raises_naming_file(results_dir, tmp_path):
+    """A missing folder, a malformed CSV or a missing column stops main with a ResultsError naming the file."""
+    with pytest.raises(ResultsError, match="does not exist"):
+        figures.main(tmp_path / "missing", tmp_path / "out")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ResultsError, match="no runs found"):
+        figures.main(tmp_path / "empty", tmp_path / "out")
+    broken = tmp_path / "broken"
+    shutil.copytree(results_dir, broken)
+    path = broken / "single" / "smoke-seed0" / "episodes.csv"
+    path.write_text(path.read_text() + '"unterminated,1\n')
+    with pytest.raises(ResultsError, match=f"{path}: malformed CSV"):
+        figures.main(broken, tmp_path / "out")
+    path.write_text(
+        pd.read_csv(results_dir / "single" / "smoke-seed0" / "episodes.csv").drop(columns="passed").to_csv()
+    )
+    with pytest.raises(ResultsError, match=rf"{path}: missing column\(s\) \['passed'\]"):
+        figures.main(broken, tmp_path / "out")
+
+
+def test_one_preset_is_drawn(results_dir, tmp_path):
+    """With runs at several presets, the largest-scale one is drawn and the others are named; unknown ones raise."""
+    mixed = tmp_path / "mixed"
+    shutil.copytree(results_dir, mixed)
+    fake_run(RunWriter(mixed, "full", "cpu", 0), np.random.default_rng(8), episodes=2, robots=7, epochs=3)
+    messages = []
+    written = figures.main(mixed, tmp_path / "out", log=messages.append)
+    assert [p.name for p in written if p.suffix == ".png"] == ["training_full.png"]
+    assert any("preset(s) ['smoke']" in m for m in messages)
+    with pytest.raises(ResultsError, match=r"no runs at preset 'paper'; presets with runs: \['cpu', 'smoke'\]"):
+        figures.main(mixed, tmp_path / "out", preset="paper")
+    figures.main(mixed, tmp_path / "smoke", preset="smoke", log=messages.append)
+    assert (tmp_path / "smoke" / "deployment.png").exists()
+
+
+def test_drawing_functions_make_their_own_axes(results):
+    """Called without ax, each drawing function returns a new Axes holding its curves."""
+    from repro.plots import stats
+
+    quartiles = stats.episode_quartiles(results.select(experiment="full").episodes)
+    assert len(figures.plot_max_reward(quartiles).lines) == len(SKILL_ORDER)
+    assert len(figures.plot_skill_comparison(quartiles, skill="stand").lines) == 1
+    progression = stats.epoch_progression(results.epochs[results.epochs["experiment"] == "full"], 0, 0)
+    assert len(figures.plot_progression(progression).lines) == len(SKILL_ORDER)
+    ratio = stats.deployment_ratio(results.select(experiment="full").episodes, results.episodes)
+    assert len(figures.plot_deployment_ratio({"deploy-no-cpg": ratio}).patches) == len(SKILL_ORDER)
+    with pytest.raises(ValueError, match="unknown skill 'jump'"):
+        figures.plot_skill_comparison(quartiles, skill="jump")
+
+
+def test_figures_do_not_import_simulator_or_trainer():
+    """Importing repro.plots.figures loads no simulator, trainer, experiment registry or GUI backend."""
+    forbidden = ("repro.experiments", "repro.envs", "repro.envs.simulation", "pybullet", "torch", "rl_games")
+    forbidden += ("matplotlib.pyplot", "gymnasium")
+    code = f"import sys, repro.plots.figures; print([m for m in {forbidden!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -1,0 +1,148 @@
+"""Statistics behind the figures, on small seeded frames checked against independent numpy computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from repro.plots import stats
+from repro.results import SKILL_ORDER, RunKey
+
+
+def episodes_frame(rng: np.random.Generator, experiments=("full",), seeds=(0,), episodes=4, robots=5) -> pd.DataFrame:
+    """Seeded random episodes.csv-like rows."""
+    rows = []
+    for experiment in experiments:
+        for seed in seeds:
+            for episode in range(episodes):
+                for robot in range(robots):
+                    for skill in SKILL_ORDER:
+                        reward = rng.uniform(0, 1)
+                        rows.append(
+                            {
+                                "experiment": experiment,
+                                "preset": "smoke",
+                                "seed": seed,
+                                "episode": episode,
+                                "robot": robot,
+                                "skill": skill,
+                                "max_reward": reward,
+                                "passed": bool(rng.uniform() < reward),
+                                "global_step": episode,
+                            }
+                        )
+    return pd.DataFrame(rows)
+
+
+def progression_frame(curves: dict[str, list[float]]) -> pd.DataFrame:
+    """epoch_progression-like rows whose medians follow the given curves (quartiles around them)."""
+    rows = []
+    for skill, medians in curves.items():
+        for epoch, median in enumerate(medians):
+            rows.append(
+                {"epoch": epoch, "skill": skill, "q1": median * 0.9, "median": median, "q3": median, "max": median}
+            )
+    return pd.DataFrame(rows)
+
+
+def test_episode_quartiles_pool_robots_and_seeds():
+    """Quartiles per (episode, skill) equal numpy's over every robot of every seed."""
+    frame = episodes_frame(np.random.default_rng(0), seeds=(0, 1), robots=4)
+    got = stats.episode_quartiles(frame)
+    assert len(got) == 4 * len(SKILL_ORDER)
+    for _, row in got.iterrows():
+        values = frame.loc[(frame["episode"] == row["episode"]) & (frame["skill"] == row["skill"]), "max_reward"]
+        np.testing.assert_allclose([row["q1"], row["median"], row["q3"]], np.quantile(values, [0.25, 0.5, 0.75]))
+        assert row["robots"] == 8
+    assert list(dict.fromkeys(got["skill"])) == list(SKILL_ORDER)
+
+
+def test_best_episode_is_highest_sum_of_skill_medians():
+    """The best (seed, episode) maximises the sum over skills of the median robot's reward."""
+    frame = episodes_frame(np.random.default_rng(1), seeds=(0, 3), episodes=6)
+    scores = {
+        (seed, episode): sum(np.median(g[g["skill"] == s]["max_reward"]) for s in SKILL_ORDER)
+        for (seed, episode), g in frame.groupby(["seed", "episode"])
+    }
+    assert stats.best_episode(frame) == max(scores, key=scores.get)
+
+
+def test_best_episode_needs_epoch_rows_and_prefers_earliest_tie():
+    """Only episodes with epoch rows are candidates; equal scores go to the earliest episode."""
+    frame = episodes_frame(np.random.default_rng(2), episodes=3)
+    frame["max_reward"] = 0.5  # every episode ties
+    epochs = pd.DataFrame({"seed": [0, 0], "episode": [1, 2]})
+    assert stats.best_episode(frame) == (0, 0)
+    assert stats.best_episode(frame, epochs) == (0, 1)
+    assert stats.best_episode(frame, epochs.iloc[:0]) is None
+
+
+def test_last_episode_prefers_latest_then_lowest_seed():
+    """The last episode is the highest episode number present (in both frames), lowest seed on ties."""
+    frame = episodes_frame(np.random.default_rng(3), seeds=(2, 5), episodes=3)
+    assert stats.last_episode(frame) == (2, 2)
+    assert stats.last_episode(frame, pd.DataFrame({"seed": [5, 2], "episode": [1, 0]})) == (5, 1)
+
+
+def test_standup_window_centres_on_stand_onset():
+    """The window is centred where the stand median first reaches half its maximum, clipped to the episode."""
+    stand = [0.0] * 40 + [0.3] * 5 + [0.8] * 49  # onset (>= 0.4) at epoch 45, 94 epochs
+    progression = progression_frame({"roll_over": [1.0] * 94, "stand": stand})
+    assert stats.standup_window(progression) == (37, 53)
+    early = progression_frame({"stand": [0.9] + [0.1] * 93})
+    assert stats.standup_window(early) == (0, 8)
+
+
+def test_standup_window_falls_back_to_most_advanced_skill():
+    """Without standing, the most advanced skill that rises sets the window; with nothing, the whole episode."""
+    progression = progression_frame({"roll_over": [0.0] * 10 + [1.0] * 20, "kneel": [0.0] * 20 + [0.6] * 10})
+    assert stats.standup_window(progression) == (17, 23)
+    flat = progression_frame({"roll_over": [0.0] * 12, "stand": [0.0] * 12})
+    assert stats.standup_window(flat) == (0, 11)
+
+
+def test_first_passing_episode_uses_half_the_robots():
+    """A skill is acquired at the first episode where at least half the robots' passed flags are true."""
+    frame = episodes_frame(np.random.default_rng(4), experiments=("full", "no-cpg"), episodes=6, robots=4)
+    got = stats.first_passing_episode(frame)
+    for experiment in ("full", "no-cpg"):
+        for skill in SKILL_ORDER:
+            rows = frame[(frame["experiment"] == experiment) & (frame["skill"] == skill)]
+            share = rows.groupby("episode")["passed"].mean()
+            passing = share.index[share.to_numpy() >= 0.5]
+            want = int(passing.min()) if len(passing) else None
+            value = got.loc[skill, experiment]
+            assert (None if pd.isna(value) else int(value)) == want
+
+
+def test_first_passing_episode_never():
+    """A skill nobody passes is NA, and exactly half of the robots counts as passing."""
+    frame = episodes_frame(np.random.default_rng(5), episodes=2, robots=2)
+    frame["passed"] = False
+    frame.loc[(frame["skill"] == "kneel") & (frame["episode"] == 1) & (frame["robot"] == 0), "passed"] = True
+    got = stats.first_passing_episode(frame)
+    assert got.loc["kneel", "full"] == 1
+    assert pd.isna(got.loc["walk", "full"])
+
+
+def test_deployment_ratio_of_medians():
+    """The ratio is the deployed median over the reference median per skill, NaN where the reference is 0."""
+    rng = np.random.default_rng(6)
+    reference, deployed = episodes_frame(rng, episodes=1), episodes_frame(rng, episodes=3)
+    reference.loc[reference["skill"] == "walk", "max_reward"] = 0.0
+    got = stats.deployment_ratio(reference, deployed)
+    for skill in SKILL_ORDER[:-1]:
+        want = np.median(deployed[deployed["skill"] == skill]["max_reward"]) / np.median(
+            reference[reference["skill"] == skill]["max_reward"]
+        )
+        assert got.loc[skill, "ratio"] == pytest.approx(want)
+    assert np.isnan(got.loc["walk", "ratio"])
+
+
+def test_scale_label_states_preset_robots_and_scale():
+    """The label names preset, robots and seeds, and flags non-paper presets and unfinished runs."""
+    cpu = {RunKey("full", "cpu", 0): {"num_robots": 64, "status": "running"}}
+    assert stats.scale_label(cpu) == "preset cpu, 64 robots, seed 0 (not paper scale) [running]"
+    paper = {RunKey("full", "paper", s): {"num_robots": 12288, "status": "finished"} for s in (0, 1)}
+    assert stats.scale_label(paper) == "preset paper, 12288 robots, seeds 0,1"
