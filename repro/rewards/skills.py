@@ -1,0 +1,334 @@
+"""The six skill rewards: pure functions `RobotState -> (N,)` in [0, 1], built from one `tolerance()` primitive.
+
+The paper defines each skill in one line ("Rolling over: roll from a supine to a prone position", ...) and says
+the rewards are built from "torso/limb orientation and root velocity"; the functions themselves are not
+published. The design here:
+
+* A state is first reduced to a few named, physically meaningful measurements (`Posture`): where the chest faces,
+  how upright it is, pelvis and shoulder heights, how far the thighs point forward, knee separation, forward root
+  speed and which bodies touch the ground. Rewards read only these.
+* Every condition is a `tolerance()` term: 1 inside its bounds, a gaussian fall-off outside. Each margin is the
+  distance from the bound to the value the condition has in the pose that precedes the skill (measured on the
+  model, constants below), so an unmet condition is worth `VALUE_AT_MARGIN` = 0.1 there and rises smoothly as
+  the robot moves toward the skill: no reward is flat zero where the robot is before it learns the skill.
+* A pose skill is the geometric mean of its conditions (all must hold: any zero gives zero; but a pose that
+  misses two conditions still moves when either improves). A motion skill is its pose skill times a speed term:
+  crawl = hands-and-knees pose x forward speed, walk = standing x forward speed, so standing still is worth 0.1
+  of walking.
+
+Frames. Body orientations are the URDF link frames (the root's is PyBullet's inertial frame, which this model
+rotates away from the anatomical axes, so the root orientation is not used). The chest link frame is anatomical:
++x to the robot's left, +y up the spine, +z out of the chest (measured at q = 0 standing; `tests/rewards`).
+"Forward" is the direction the front of the robot faces, projected on the ground: the chest's +z, plus its +y
+(the head direction) weighted by how vertical the chest normal is, so that a robot on all fours (chest facing
+down) or on its back has its head direction as forward.
+
+Heights were measured by putting the model in canonical poses with `Simulation.set_pose` (lying poses settled for
+1 s with zero torque) and are re-measured by `tests/rewards/test_pose_semantics.py`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from repro.envs.state import BODY_NAMES, RobotState, body_axis
+
+SKILL_NAMES = ("roll_over", "kneel", "crouch", "crawl", "stand", "walk")
+
+# The value an unmet condition has at its margin, i.e. in the pose that precedes the skill.
+VALUE_AT_MARGIN = 0.1
+
+# Orientation thresholds.
+PRONE_MAX_TILT = np.pi / 4  # rad; the chest faces the ground when its normal is within 45 deg of straight down
+UPRIGHT_MAX_TILT = np.pi / 6  # rad; the spine is upright when within 30 deg of vertical
+THIGH_FORWARD_MIN = np.sin(np.pi / 4)  # legs are "brought forward" when the thighs are >= 45 deg ahead of vertical
+
+# Heights of the root (pelvis) centre of mass and of the shoulder joints, measured on the model (see module doc).
+STAND_PELVIS_HEIGHT = 0.585  # m; standing, q = 0 (elbows at their 0.26 rad limit), soles on the ground
+CROUCH_PELVIS_HEIGHT = 0.290  # m; squat: hip_pitch 1.8, knee -2.1, ankle_pitch -0.3 rad (feet flat), torso upright
+HANDS_KNEES_PELVIS_HEIGHT = 0.351  # m; on hands and knees: thighs vertical, straight arms, both touching
+HANDS_KNEES_SHOULDER_HEIGHT = 0.437  # m; same pose (the arms are longer than the thighs: the back slopes)
+PRONE_PELVIS_HEIGHT = 0.101  # m; lying face down, settled
+PRONE_SHOULDER_HEIGHT = 0.071  # m; same pose
+HIP_WIDTH = 0.140  # m; distance between the knee joints standing at q = 0 (legs parallel, hip width)
+
+STAND_HEIGHT_FRACTION = 0.9  # the pelvis is "up" at >= 90% of its standing height (knees a little bent)
+HANDS_KNEES_HEIGHT_TOLERANCE = 0.15  # fraction either side of the hands-and-knees heights
+KNEES_CLOSE_MAX = 1.5 * HIP_WIDTH  # m; knees "close" when no more than 1.5 hip widths apart
+
+# Speeds. Slow on purpose: a first gait. For the 0.51 m leg (hip to sole) of this model, 0.3 m/s is a Froude
+# number v^2 / (g L) of 0.018, deep in the walking range (< 0.5).
+WALK_SPEED = 0.3  # m/s, forward root speed at which walking is fully rewarded
+CRAWL_SPEED = 0.15  # m/s, the same for crawling (half the walking target)
+
+# Contacts. Bodies after PyBullet merged the fixed links: the foot and sole are part of *_ankle_2.
+FOOT_BODIES = ("l_ankle_1", "l_ankle_2", "r_ankle_1", "r_ankle_2")
+HAND_BODIES = {"l": ("l_forearm", "l_wrist_1", "l_hand"), "r": ("r_forearm", "r_wrist_1", "r_hand")}
+KNEE_BODIES = {"l": ("l_lower_leg",), "r": ("r_lower_leg",)}  # the shin link carries the knee
+HANDS_KNEES_SUPPORTS = 4  # two hands and two knees
+# Contacts that break "only the feet touch" (each non-foot body, and no foot down) in the hands-and-knees pose
+# that precedes crouching and standing: four supports down, the feet in the air.
+FEET_ONLY_MARGIN = HANDS_KNEES_SUPPORTS + 1
+
+# Where the skill's passing score sits (used on the edges out of the skill and to mark it `passed` in results).
+# Each is above the skill's value in every pose that precedes it (measured in tests/rewards, largest ~0.5) and
+# at or below its value in its own pose (1.0), with room for an imperfect pose; 1 - PS is the most an achievement
+# can be worth, so a lower score also lets the next skill weigh more.
+PASSING_SCORES: dict[str, float] = {
+    "roll_over": 0.8,
+    "kneel": 0.7,
+    "crouch": 0.7,
+    "crawl": 0.6,
+    "stand": 0.7,
+    "walk": 0.6,
+}
+
+_UP = np.array([0.0, 0.0, 1.0])
+_BODY = {name: i for i, name in enumerate(BODY_NAMES)}
+_FOOT_MASK = np.isin(np.array(BODY_NAMES), FOOT_BODIES)
+
+
+_SIGMOIDS = ("gaussian", "long_tail", "linear")
+
+
+def tolerance(
+    x,
+    bounds: tuple[float, float] = (0.0, 0.0),
+    margin: float = 0.0,
+    sigmoid: str = "gaussian",
+    value_at_margin: float = VALUE_AT_MARGIN,
+) -> np.ndarray:
+    """1 where `bounds[0] <= x <= bounds[1]`, decaying with the distance outside them (dm_control's `tolerance`).
+
+    Args:
+        x: Values, any shape.
+        bounds: (lower, upper), either may be infinite; lower <= upper.
+        margin: Distance outside the bounds at which the value is `value_at_margin`; 0 gives a step.
+        sigmoid: The fall-off shape: "gaussian", "long_tail" (1 / (1 + d^2)) or "linear" (reaches 0).
+        value_at_margin: Value at distance `margin` from the bounds, in (0, 1).
+
+    Returns:
+        Array of x's shape with values in [0, 1].
+
+    Raises:
+        ValueError: Bounds out of order, a negative margin, an unknown sigmoid or value_at_margin outside (0, 1).
+    """
+    lower, upper = bounds
+    if not lower <= upper:
+        raise ValueError(f"bounds must satisfy lower <= upper, got {bounds}")
+    if not margin >= 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
+    if sigmoid not in _SIGMOIDS:
+        raise ValueError(f"unknown sigmoid {sigmoid!r}; valid: {', '.join(_SIGMOIDS)}")
+    if not 0 < value_at_margin < 1:
+        raise ValueError(f"value_at_margin must be in (0, 1), got {value_at_margin}")
+    x = np.asarray(x, dtype=np.float64)
+    inside = (lower <= x) & (x <= upper)
+    if margin == 0:
+        return np.where(inside, 1.0, 0.0)
+    distance = np.where(x < lower, lower - x, x - upper) / margin
+    distance = np.where(inside, 0.0, distance)
+    if sigmoid == "gaussian":
+        value = np.exp(np.log(value_at_margin) * distance**2)
+    elif sigmoid == "long_tail":
+        value = 1.0 / (1.0 + (1.0 / value_at_margin - 1.0) * distance**2)
+    else:
+        value = np.clip(1.0 - (1.0 - value_at_margin) * distance, 0.0, 1.0)
+    return np.where(inside, 1.0, value)
+
+
+@dataclass(frozen=True)
+class Posture:
+    """The measurements the skill rewards read, each (N,). Lengths in m, speeds in m/s."""
+
+    facing_up: np.ndarray  # chest normal . world up: +1 on the back, -1 face down, 0 upright
+    spine_up: np.ndarray  # chest spine axis . world up: 1 upright, 0 lying
+    pelvis_height: np.ndarray  # root centre of mass above the ground
+    shoulder_height: np.ndarray  # mean height of the two shoulder joints
+    thigh_forward: np.ndarray  # mean over legs of the hip->knee direction . forward: 1 thighs forward, 0 vertical
+    knee_separation: np.ndarray  # distance between the knee joints
+    forward_speed: np.ndarray  # root velocity . forward (horizontal)
+    hands_knees_contacts: np.ndarray  # how many of {left hand, right hand, left knee, right knee} touch (0..4)
+    foot_contact: np.ndarray  # bool, either foot touches
+    non_foot_contacts: np.ndarray  # how many bodies other than the feet touch
+
+    @property
+    def num_robots(self) -> int:
+        return self.facing_up.shape[0]
+
+    @staticmethod
+    def of(**values) -> Posture:
+        """A posture from scalars or arrays, broadcast to a common (N,) (for tables and tests)."""
+        missing = {f.name for f in fields(Posture)} - set(values)
+        if missing:
+            raise ValueError(f"missing posture fields: {sorted(missing)}")
+        arrays = np.broadcast_arrays(*(np.atleast_1d(np.asarray(values[f.name])) for f in fields(Posture)))
+        return Posture(**{f.name: a.copy() for f, a in zip(fields(Posture), arrays, strict=True)})
+
+
+def forward_direction(state: RobotState) -> np.ndarray:
+    """Unit horizontal direction (N, 3) the robot's front faces; the head direction for a robot lying down.
+
+    The chest normal's horizontal part, plus the spine's weighted by how vertical the chest normal is: upright it
+    is the chest normal, face down or on the back it is the head direction. Zero where undefined (the two cancel,
+    a robot reclined about 52 deg from vertical).
+    """
+    front = body_axis(state, "chest", 2)
+    spine = body_axis(state, "chest", 1)
+    direction = front + np.abs(front[:, 2:3]) * spine
+    direction[:, 2] = 0.0
+    norm = np.linalg.norm(direction, axis=1, keepdims=True)
+    return np.where(norm > 1e-6, direction / np.maximum(norm, 1e-6), 0.0)
+
+
+def _any_contact(state: RobotState, bodies: tuple[str, ...]) -> np.ndarray:
+    return state.body_contact[:, [_BODY[b] for b in bodies]].any(axis=1)
+
+
+def posture(state: RobotState) -> Posture:
+    """Reduce a robot state to the measurements the skills are defined on."""
+    position = state.body_position
+    forward = forward_direction(state)
+    thigh = []
+    for side in ("l", "r"):
+        hip_to_knee = position[:, _BODY[f"{side}_lower_leg"]] - position[:, _BODY[f"{side}_hip_1"]]
+        length = np.linalg.norm(hip_to_knee, axis=1)
+        thigh.append(np.einsum("ij,ij->i", hip_to_knee, forward) / np.maximum(length, 1e-9))
+    supports = sum(
+        _any_contact(state, group).astype(int) for groups in (HAND_BODIES, KNEE_BODIES) for group in groups.values()
+    )
+    return Posture(
+        facing_up=body_axis(state, "chest", 2) @ _UP,
+        spine_up=body_axis(state, "chest", 1) @ _UP,
+        pelvis_height=state.base_position[:, 2].copy(),
+        shoulder_height=(position[:, _BODY["l_shoulder_1"], 2] + position[:, _BODY["r_shoulder_1"], 2]) / 2,
+        thigh_forward=(thigh[0] + thigh[1]) / 2,
+        knee_separation=np.linalg.norm(position[:, _BODY["l_lower_leg"]] - position[:, _BODY["r_lower_leg"]], axis=1),
+        forward_speed=np.einsum("ij,ij->i", state.base_linear_velocity, forward),
+        hands_knees_contacts=supports.astype(np.float64),
+        foot_contact=state.body_contact[:, _FOOT_MASK].any(axis=1),
+        non_foot_contacts=state.body_contact[:, ~_FOOT_MASK].sum(axis=1).astype(np.float64),
+    )
+
+
+def _geometric_mean(*terms: np.ndarray) -> np.ndarray:
+    return np.prod(np.stack(terms), axis=0) ** (1.0 / len(terms))
+
+
+def _band(x: np.ndarray, centre: float, fraction: float, floor: float) -> np.ndarray:
+    """Within `fraction` of `centre`; `VALUE_AT_MARGIN` at `floor` (the height in the preceding pose)."""
+    lower = centre * (1 - fraction)
+    return tolerance(x, (lower, centre * (1 + fraction)), margin=lower - floor)
+
+
+def _faces_ground(p: Posture) -> np.ndarray:
+    bound = -np.cos(PRONE_MAX_TILT)
+    return tolerance(p.facing_up, (-1.0, bound), margin=1.0 - bound)  # margin reaches the supine pose (+1)
+
+
+def _upright(p: Posture) -> np.ndarray:
+    bound = np.cos(UPRIGHT_MAX_TILT)
+    return tolerance(p.spine_up, (bound, 1.0), margin=bound)  # margin reaches a horizontal spine (0)
+
+
+def _feet_only(p: Posture) -> np.ndarray:
+    """Only the feet touch: 1 on the feet alone, 0.1 on hands and knees with the feet up (`FEET_ONLY_MARGIN`)."""
+    wrong = p.non_foot_contacts + np.where(p.foot_contact, 0.0, 1.0)
+    return tolerance(wrong, (0.0, 0.0), margin=FEET_ONLY_MARGIN)
+
+
+def _forward(p: Posture, speed: float) -> np.ndarray:
+    return tolerance(p.forward_speed, (speed, np.inf), margin=speed)  # 0.1 standing still
+
+
+def roll_over_of(p: Posture) -> np.ndarray:
+    """Supine -> prone: the chest faces the ground (0.1 on the back, about 0.67 on the side or upright)."""
+    return _faces_ground(p)
+
+
+def kneel_of(p: Posture) -> np.ndarray:
+    """Prone -> hands and knees: facing down, pelvis and shoulders lifted to their hands-and-knees heights."""
+    return _geometric_mean(
+        _faces_ground(p),
+        _band(p.pelvis_height, HANDS_KNEES_PELVIS_HEIGHT, HANDS_KNEES_HEIGHT_TOLERANCE, PRONE_PELVIS_HEIGHT),
+        _band(p.shoulder_height, HANDS_KNEES_SHOULDER_HEIGHT, HANDS_KNEES_HEIGHT_TOLERANCE, PRONE_SHOULDER_HEIGHT),
+        tolerance(p.hands_knees_contacts, (HANDS_KNEES_SUPPORTS, HANDS_KNEES_SUPPORTS), margin=HANDS_KNEES_SUPPORTS),
+    )
+
+
+def crouch_of(p: Posture) -> np.ndarray:
+    """Upright torso with the legs brought forward and close, on the feet (a squat)."""
+    return _geometric_mean(
+        _upright(p),
+        tolerance(p.thigh_forward, (THIGH_FORWARD_MIN, 1.0), margin=THIGH_FORWARD_MIN),  # 0.1 thighs vertical
+        tolerance(p.knee_separation, (0.0, KNEES_CLOSE_MAX), margin=HIP_WIDTH),
+        _feet_only(p),
+    )
+
+
+def crawl_of(p: Posture) -> np.ndarray:
+    """Forward on arms and legs: the hands-and-knees pose, moving forward at `CRAWL_SPEED` or faster."""
+    return kneel_of(p) * _forward(p, CRAWL_SPEED)
+
+
+def stand_of(p: Posture) -> np.ndarray:
+    """Up on the feet: pelvis near its standing height, spine upright, only the feet touching."""
+    lower = STAND_HEIGHT_FRACTION * STAND_PELVIS_HEIGHT
+    height = tolerance(p.pelvis_height, (lower, np.inf), margin=lower - CROUCH_PELVIS_HEIGHT)
+    return _geometric_mean(height, _upright(p), _feet_only(p))
+
+
+def walk_of(p: Posture) -> np.ndarray:
+    """Forward on two legs: standing, moving forward at `WALK_SPEED` or faster."""
+    return stand_of(p) * _forward(p, WALK_SPEED)
+
+
+SKILLS_OF_POSTURE: dict[str, Callable[[Posture], np.ndarray]] = {
+    "roll_over": roll_over_of,
+    "kneel": kneel_of,
+    "crouch": crouch_of,
+    "crawl": crawl_of,
+    "stand": stand_of,
+    "walk": walk_of,
+}
+
+
+class _SkillRegistry(dict):
+    """A dict whose unknown keys raise a KeyError listing the valid skills."""
+
+    def __missing__(self, name):
+        raise KeyError(f"unknown skill {name!r}; valid: {', '.join(SKILL_NAMES)}")
+
+
+def _of_state(of_posture: Callable[[Posture], np.ndarray]) -> Callable[[RobotState], np.ndarray]:
+    def skill(state: RobotState) -> np.ndarray:
+        return of_posture(posture(state))
+
+    skill.__name__ = of_posture.__name__.removesuffix("_of")
+    skill.__doc__ = of_posture.__doc__
+    return skill
+
+
+SKILLS: dict[str, Callable[[RobotState], np.ndarray]] = _SkillRegistry(
+    {name: _of_state(SKILLS_OF_POSTURE[name]) for name in SKILL_NAMES}
+)
+
+
+def check_skill(name: str) -> str:
+    """Return `name` if it is a skill, else raise a ValueError listing the valid ones."""
+    if name not in SKILL_NAMES:
+        raise ValueError(f"unknown skill {name!r}; valid: {', '.join(SKILL_NAMES)}")
+    return name
+
+
+def skill_rewards_of(p: Posture) -> dict[str, np.ndarray]:
+    """All six skill rewards of a posture, in `SKILL_NAMES` order."""
+    return {name: SKILLS_OF_POSTURE[name](p) for name in SKILL_NAMES}
+
+
+def skill_rewards(state: RobotState) -> dict[str, np.ndarray]:
+    """All six skill rewards (N,) of a state, in `SKILL_NAMES` order (the posture is measured once)."""
+    return skill_rewards_of(posture(state))

@@ -1,0 +1,272 @@
+"""Reward structures: skills connected by passing-score edges, as data, and the one function that evaluates them.
+
+The paper's rule ("Achievement-triggered multi-path reward function"), exactly: for every edge i -> j with passing
+score PS_ij, per robot,
+
+    A_ij = 0 at the start of each episode,    A_ij <- max(A_ij, R_i - PS_ij) every step,
+
+updated with this step's R_i before the total is taken, and
+
+    R_t = sum over edges of A_ij * R_j  +  sum over root skills of R_root.
+
+The root skills (the first stage, with nothing to unlock them) are active from the first step. `A_ij` can grow
+only after R_i has passed PS_ij, and never exceeds 1 - PS_ij; it keeps the best margin by which the parent passed
+within the episode, so the child's reward stays available while the robot practises it, and a better parent
+performance makes the child worth more.
+
+The five structures (`STRUCTURES`):
+
+* `graph` (the paper's method): roll_over -> kneel; kneel -> crouch and kneel -> crawl; crouch -> stand and
+  crawl -> stand (both paths merge into standing); stand -> walk. The paper's figure is missing from our copy;
+  the merge into stand follows a third-party reading of it.
+* `linear`: roll_over -> kneel -> crouch -> crawl -> stand -> walk (the paper's chain, "Linear List Reward").
+* `tree`: "multiple paths to different end goals", no merging: the graph without crawl -> stand, so crawling is
+  one end goal (roll_over -> kneel -> crawl) and walking the other (roll_over -> kneel -> crouch -> stand ->
+  walk). The infant-like route to standing through a squat keeps the standing branch.
+* `single`: the final goal alone, walk as the only root ("Single Reward").
+* `sum`: all six skill rewards added, every skill a root, no edges.
+
+Every edge's passing score defaults to the parent skill's `PASSING_SCORES` entry (chosen in `skills`), the same
+convention in every structure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+
+from repro.envs.state import RobotState
+from repro.rewards.skills import PASSING_SCORES, SKILL_NAMES, skill_rewards
+
+
+@dataclass(frozen=True)
+class Edge:
+    """Skill `child` is unlocked by skill `parent` passing `passing_score` (in [0, 1])."""
+
+    parent: str
+    child: str
+    passing_score: float
+
+    @property
+    def name(self) -> str:
+        return f"{self.parent}->{self.child}"
+
+
+@dataclass(frozen=True)
+class RewardStructure:
+    """A DAG of skills: root skills, always active, and passing-score edges. Validated when built.
+
+    Raises:
+        ValueError: No roots, an unknown skill, a duplicate root or edge, a self-loop, an edge into a root, a
+            passing score outside [0, 1], or a cycle; the message names the problem.
+    """
+
+    name: str
+    roots: tuple[str, ...]
+    edges: tuple[Edge, ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "roots", tuple(self.roots))
+        object.__setattr__(self, "edges", tuple(self.edges))
+        where = f"reward structure {self.name!r}"
+        if not self.roots:
+            raise ValueError(f"{where} has no root skill; at least one skill must be active from the first step")
+        for skill in self.roots + tuple(s for e in self.edges for s in (e.parent, e.child)):
+            if skill not in SKILL_NAMES:
+                raise ValueError(f"{where}: unknown skill {skill!r}; valid: {', '.join(SKILL_NAMES)}")
+        if len(set(self.roots)) != len(self.roots):
+            raise ValueError(f"{where}: duplicate root in {self.roots}")
+        seen = set()
+        for edge in self.edges:
+            if edge.name in seen:
+                raise ValueError(f"{where}: duplicate edge {edge.name}")
+            seen.add(edge.name)
+            if edge.parent == edge.child:
+                raise ValueError(f"{where}: edge {edge.name} is a cycle (a skill unlocking itself)")
+            if edge.child in self.roots:
+                raise ValueError(f"{where}: edge {edge.name} leads into root {edge.child!r}, which is always active")
+            score = edge.passing_score
+            if isinstance(score, bool) or not isinstance(score, Real) or not 0.0 <= score <= 1.0:
+                raise ValueError(f"{where}: edge {edge.name} has passing score {score!r}; it must be in [0, 1]")
+        cycle = _find_cycle(self.edges)
+        if cycle:
+            raise ValueError(f"{where} has a cycle: {' -> '.join(cycle)}")
+
+    @property
+    def skills(self) -> tuple[str, ...]:
+        """Every skill in the structure, in `SKILL_NAMES` order."""
+        used = set(self.roots) | {s for e in self.edges for s in (e.parent, e.child)}
+        return tuple(s for s in SKILL_NAMES if s in used)
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        """Names of the reward terms: the root skills, then one `parent->child` per edge."""
+        return self.roots + tuple(e.name for e in self.edges)
+
+
+def _find_cycle(edges: tuple[Edge, ...]) -> list[str]:
+    """A cycle as a list of skills (first repeated last), or [] for a DAG."""
+    children: dict[str, list[str]] = {}
+    for edge in edges:
+        children.setdefault(edge.parent, []).append(edge.child)
+    state: dict[str, int] = {}  # 1 on the current path, 2 finished
+    path: list[str] = []
+
+    def visit(skill: str) -> list[str]:
+        state[skill] = 1
+        path.append(skill)
+        for child in children.get(skill, []):
+            if state.get(child) == 1:
+                return path[path.index(child) :] + [child]
+            if child not in state:
+                found = visit(child)
+                if found:
+                    return found
+        path.pop()
+        state[skill] = 2
+        return []
+
+    for skill in list(children):
+        if skill not in state:
+            found = visit(skill)
+            if found:
+                return found
+    return []
+
+
+def chain(name: str, skills: tuple[str, ...], passing_scores: dict[str, float] | None = None) -> RewardStructure:
+    """A linear list: the first skill is the root, each next one unlocked by the previous."""
+    scores = PASSING_SCORES if passing_scores is None else passing_scores
+    edges = tuple(Edge(a, b, scores[a]) for a, b in zip(skills[:-1], skills[1:], strict=True))
+    return RewardStructure(name, (skills[0],), edges)
+
+
+def from_pairs(
+    name: str,
+    roots: tuple[str, ...],
+    pairs: tuple[tuple[str, str], ...],
+    passing_scores: dict[str, float] | None = None,
+) -> RewardStructure:
+    """A structure whose edges take the parent skill's passing score."""
+    scores = PASSING_SCORES if passing_scores is None else passing_scores
+    return RewardStructure(name, roots, tuple(Edge(a, b, scores[a]) for a, b in pairs))
+
+
+GRAPH_PAIRS = (
+    ("roll_over", "kneel"),
+    ("kneel", "crouch"),
+    ("kneel", "crawl"),
+    ("crouch", "stand"),
+    ("crawl", "stand"),
+    ("stand", "walk"),
+)
+
+
+def graph() -> RewardStructure:
+    """The paper's multi-path graph: crouch and crawl both lead into stand."""
+    return from_pairs("graph", ("roll_over",), GRAPH_PAIRS)
+
+
+def linear() -> RewardStructure:
+    """The paper's linear list: roll over, kneel, crouch, crawl, stand, walk."""
+    return chain("linear", ("roll_over", "kneel", "crouch", "crawl", "stand", "walk"))
+
+
+def tree() -> RewardStructure:
+    """Two end goals, no merging: crawl ends one branch; crouch -> stand -> walk the other."""
+    return from_pairs("tree", ("roll_over",), tuple(pair for pair in GRAPH_PAIRS if pair != ("crawl", "stand")))
+
+
+def single() -> RewardStructure:
+    """The final goal alone: walking is the only reward, from the first step."""
+    return RewardStructure("single", ("walk",), ())
+
+
+def summed() -> RewardStructure:
+    """Every skill reward added, all active from the first step."""
+    return RewardStructure("sum", SKILL_NAMES, ())
+
+
+STRUCTURES: dict[str, RewardStructure] = {s.name: s for s in (graph(), single(), summed(), linear(), tree())}
+
+
+def get_structure(name: str) -> RewardStructure:
+    """The registered structure `name`; unknown names raise a ValueError listing the valid ones."""
+    try:
+        return STRUCTURES[name]
+    except KeyError:
+        raise ValueError(f"unknown reward structure {name!r}; valid: {', '.join(STRUCTURES)}") from None
+
+
+class RewardEvaluator:
+    """Evaluates a structure on a stream of states of N robots, keeping each robot's achievement scores.
+
+    `reset()` starts a new episode for every robot (all achievements back to 0; the evaluator takes its N from the
+    next state); `reset_robots(mask)` does so only where `mask` is True. Calling it with a state returns
+    `(total, info)`: total (N,) and info = {"skill_rewards": {skill: (N,)} for all six skills,
+    "achievements": {"parent->child": (N,)} after this step's update, "reward_terms": {term: (N,)}}, where the
+    terms are the root skills' rewards and each edge's A_ij * R_j, and `total == sum(reward_terms.values())`
+    (added in that order) exactly.
+    """
+
+    def __init__(self, structure: RewardStructure):
+        self.structure = structure
+        self._achievement: np.ndarray | None = None  # (E, N)
+
+    @property
+    def num_robots(self) -> int | None:
+        return None if self._achievement is None else self._achievement.shape[1]
+
+    def reset(self) -> None:
+        self._achievement = None
+
+    def reset_robots(self, mask) -> None:
+        """Start a new episode for the robots where the boolean `mask` (N,) is True."""
+        mask = np.asarray(mask)
+        if mask.dtype != bool or mask.ndim != 1:
+            raise ValueError(f"mask must be a 1-D boolean array, got dtype {mask.dtype} and shape {mask.shape}")
+        if self._achievement is None:
+            return  # every robot starts at zero on the next call anyway
+        if mask.shape[0] != self.num_robots:
+            raise ValueError(f"mask has {mask.shape[0]} entries; the evaluator holds {self.num_robots} robots")
+        self._achievement[:, mask] = 0.0
+
+    def __call__(self, state: RobotState) -> tuple[np.ndarray, dict]:
+        rewards = skill_rewards(state)
+        return self.evaluate(rewards)
+
+    def evaluate(self, rewards: dict[str, np.ndarray]) -> tuple[np.ndarray, dict]:
+        """The same as calling with a state, from precomputed skill rewards {skill: (N,)} (for tests and replays)."""
+        missing = set(self.structure.skills) - set(rewards)
+        if missing:
+            raise ValueError(f"skill rewards missing for {sorted(missing)}")
+        n = len(np.atleast_1d(rewards[self.structure.skills[0]]))
+        rewards = {k: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)).copy() for k, v in rewards.items()}
+        edges = self.structure.edges
+        if self._achievement is None:
+            self._achievement = np.zeros((len(edges), n))
+        elif self._achievement.shape[1] != n:
+            raise ValueError(f"state has {n} robots but the evaluator holds {self.num_robots}; call reset() first")
+        for k, edge in enumerate(edges):
+            self._achievement[k] = np.maximum(self._achievement[k], rewards[edge.parent] - edge.passing_score)
+        terms = {root: rewards[root] for root in self.structure.roots}
+        for k, edge in enumerate(edges):
+            terms[edge.name] = self._achievement[k] * rewards[edge.child]
+        total = sum(terms.values())
+        info = {
+            "skill_rewards": rewards,
+            "achievements": {edge.name: self._achievement[k].copy() for k, edge in enumerate(edges)},
+            "reward_terms": terms,
+        }
+        return total, info
+
+
+def make_reward(name_or_structure: str | RewardStructure) -> RewardEvaluator:
+    """An evaluator for a registered structure name or a `RewardStructure`."""
+    if isinstance(name_or_structure, RewardStructure):
+        return RewardEvaluator(name_or_structure)
+    if isinstance(name_or_structure, str):
+        return RewardEvaluator(get_structure(name_or_structure))
+    raise TypeError(f"expected a structure name or a RewardStructure, got {type(name_or_structure).__name__}")

@@ -1,0 +1,170 @@
+"""Canonical poses of the real model in PyBullet, built by setting the base and joint angles.
+
+The base orientation PyBullet uses is the root's inertial frame, which this model rotates away from the URDF
+root_link frame; poses are written in the URDF frame (iCub convention: +x backward, +y to the robot's right, +z up)
+and converted with the root's local inertial orientation. Lying poses are settled for 1 s with zero torque, so
+they rest as the robot really lies; the others are placed kinematically with their supports touching the ground.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from repro.envs.joints import JOINT_NAMES
+from repro.envs.simulation import Simulation
+from repro.envs.state import BODY_NAMES, RobotState
+
+PENETRATION = 0.001  # m; a placed pose sinks this far into the ground so its supports register contact
+SETTLE_STEPS = 60  # control steps (1 s) a lying pose rests with zero torque
+CROUCH_ANGLES = {"hip_pitch": 1.8, "knee": -2.1}  # rad; the ankle makes the feet flat: ankle = hip + knee
+MOVING_SPEED_FACTOR = 1.5  # canonical moving poses go 1.5x the skill's target speed
+
+
+def _quat(euler) -> tuple:
+    return p.getQuaternionFromEuler(euler)
+
+
+def _compose(a, b) -> tuple:
+    """Rotation a after b."""
+    return p.multiplyTransforms([0, 0, 0], a, [0, 0, 0], b)[1]
+
+
+FACING_X = _quat((0, 0, np.pi))  # URDF root frame yawed so the robot's front (-x_root) faces world +x
+SUPINE_FRAME = _compose(_quat((0, -np.pi / 2, 0)), FACING_X)  # back (+x_root) down, head toward -x
+PRONE_FRAME = _compose(_quat((0, np.pi / 2, 0)), FACING_X)  # back up, head toward +x
+
+
+@dataclass
+class Pose:
+    """A placed pose and the state read from it."""
+
+    name: str
+    position: np.ndarray
+    orientation: np.ndarray
+    joint_position: np.ndarray
+    base_velocity: np.ndarray
+    state: RobotState
+
+
+class Poser:
+    """Builds canonical poses on one simulation."""
+
+    def __init__(self, sim: Simulation):
+        self.sim = sim
+        self.inertial = p.getDynamicsInfo(sim.robot, -1, physicsClientId=sim.client)[4]
+        self.joint = {name: i for i, name in enumerate(JOINT_NAMES)}
+
+    def base_orientation(self, urdf_frame) -> tuple:
+        """PyBullet base orientation that puts the URDF root_link frame at `urdf_frame`."""
+        return _compose(urdf_frame, self.inertial)
+
+    def angles(self, **both_sides) -> np.ndarray:
+        """Joint angles: zero (clipped into limits) except `name=value` for l_/r_ name (or torso_/neck_ name)."""
+        q = np.clip(np.zeros(len(JOINT_NAMES)), self.sim.lower, self.sim.upper)
+        for name, value in both_sides.items():
+            names = [name] if name.startswith(("torso", "neck")) else [f"l_{name}", f"r_{name}"]
+            for joint in names:
+                q[self.joint[joint]] = value
+        outside = [JOINT_NAMES[i] for i in np.flatnonzero((q < self.sim.lower - 1e-9) | (q > self.sim.upper + 1e-9))]
+        if outside:
+            raise ValueError(f"pose outside joint limits at {outside}")
+        return q
+
+    def clearance(self, bodies=BODY_NAMES) -> dict[str, float]:
+        """True distance (m) from each body's collision shape to the ground plane (negative: penetrating)."""
+        ids = {name: i for name, i in zip(BODY_NAMES, [-1, *self.sim.link_ids], strict=True)}
+        out = {}
+        for body in bodies:
+            points = p.getClosestPoints(
+                self.sim.robot, self.sim.plane, 2.0, linkIndexA=ids[body], physicsClientId=self.sim.client
+            )
+            out[body] = min((pt[8] for pt in points), default=np.inf)
+        return out
+
+    def place(self, name, urdf_frame, q, base_velocity=(0.0, 0.0, 0.0)) -> Pose:
+        """Put the pose on the ground (lowest point `PENETRATION` deep) with the given root velocity."""
+        orientation = self.base_orientation(urdf_frame)
+        self.sim.set_pose([0, 0, 1.0], orientation, q)
+        height = 1.0 - min(self.clearance().values()) - PENETRATION
+        position = np.array([0.0, 0.0, height])
+        return self._read(name, position, orientation, q, base_velocity)
+
+    def settle(self, name, urdf_frame, q) -> Pose:
+        """Drop the pose from just above the ground and let it rest with zero torque."""
+        orientation = self.base_orientation(urdf_frame)
+        self.sim.set_pose([0, 0, 1.0], orientation, q)
+        self.sim.set_pose([0, 0, 1.0 - min(self.clearance().values()) + 0.005], orientation, q)
+        for _ in range(SETTLE_STEPS):
+            self.sim.step(np.zeros(len(JOINT_NAMES)))
+        s = self.sim.state()
+        return Pose(name, s.base_position[0], s.base_orientation[0], s.joint_position[0], np.zeros(3), s)
+
+    def _read(self, name, position, orientation, q, base_velocity) -> Pose:
+        self.sim.set_pose(position, orientation, q, base_velocity=base_velocity)
+        p.performCollisionDetection(physicsClientId=self.sim.client)  # contacts of the pose just set, not stale
+        return Pose(name, position, np.array(orientation), q, np.asarray(base_velocity, float), self.sim.state())
+
+    def hands_and_knees(self, base_velocity=(0.0, 0.0, 0.0)) -> Pose:
+        """Thighs vertical, shins back, straight arms down; the back tilted until hands and knees both touch."""
+
+        def frame_and_angles(tilt):
+            frame = _compose(_quat((0, -tilt, 0)), PRONE_FRAME)  # raise the head end by `tilt`
+            q = self.angles(hip_pitch=np.pi / 2 - tilt, knee=-2.0, ankle_pitch=0.6, shoulder_pitch=-np.pi / 2 + tilt)
+            return frame, q
+
+        def gap(tilt):
+            frame, q = frame_and_angles(tilt)
+            self.sim.set_pose([0, 0, 1.0], self.base_orientation(frame), q)
+            c = self.clearance(("l_hand", "r_hand", "l_lower_leg", "r_lower_leg"))
+            return min(c["l_hand"], c["r_hand"]) - min(c["l_lower_leg"], c["r_lower_leg"])
+
+        low, high = 0.0, 1.0  # rad; the hands are lower at 0 and higher at 1
+        for _ in range(25):
+            middle = (low + high) / 2
+            low, high = (middle, high) if gap(middle) < 0 else (low, middle)
+        frame, q = frame_and_angles((low + high) / 2)
+        return self.place("crawling" if np.any(base_velocity) else "hands_and_knees", frame, q, base_velocity)
+
+    def standing(self, base_velocity=(0.0, 0.0, 0.0)) -> Pose:
+        return self.place("walking" if np.any(base_velocity) else "standing", FACING_X, self.angles(), base_velocity)
+
+    def crouch(self) -> Pose:
+        hip, knee = CROUCH_ANGLES["hip_pitch"], CROUCH_ANGLES["knee"]
+        return self.place("crouch", FACING_X, self.angles(hip_pitch=hip, knee=knee, ankle_pitch=hip + knee))
+
+    def supine(self) -> Pose:
+        return self.settle("supine", SUPINE_FRAME, self.angles(shoulder_roll=0.3))
+
+    def prone(self) -> Pose:
+        return self.settle("prone", PRONE_FRAME, self.angles(shoulder_roll=0.3))
+
+
+def canonical_poses(poser: Poser, crawl_speed: float, walk_speed: float) -> dict[str, Pose]:
+    """Every canonical pose by name; the moving ones go forward (+x world) at 1.5x the skill's target speed."""
+    forward = np.array([1.0, 0.0, 0.0])
+    poses = [
+        poser.supine(),
+        poser.prone(),
+        poser.hands_and_knees(),
+        poser.hands_and_knees(MOVING_SPEED_FACTOR * crawl_speed * forward),
+        poser.crouch(),
+        poser.standing(),
+        poser.standing(MOVING_SPEED_FACTOR * walk_speed * forward),
+    ]
+    return {pose.name: pose for pose in poses}
+
+
+@pytest.fixture(scope="module")
+def sim():
+    simulation = Simulation()
+    yield simulation
+    simulation.close()
+
+
+@pytest.fixture(scope="module")
+def poser(sim):
+    return Poser(sim)
