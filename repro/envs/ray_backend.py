@@ -49,7 +49,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
 class RayPool:
     """One Ray actor per worker, each owning a contiguous slice of robots."""
 
-    def __init__(self, slices, env_config, reward, seed, hang_timeout=HANG_TIMEOUT, address=None):
+    def __init__(self, slices, env_config, reward, seed, hang_timeout=HANG_TIMEOUT, address=None, start_window=0):
         import ray
 
         self.ray = ray
@@ -59,7 +59,8 @@ class RayPool:
         actor = ray.remote(num_cpus=1, max_concurrency=2)(RobotGroup)
         runtime_env = {"env_vars": SINGLE_THREAD_ENV}
         self.actors = [
-            actor.options(runtime_env=runtime_env).remote(list(robots), env_config, reward, seed) for robots in slices
+            actor.options(runtime_env=runtime_env).remote(list(robots), env_config, reward, seed, None, start_window)
+            for robots in slices
         ]
         self._pids: list[int] = []
         try:

@@ -74,6 +74,13 @@ def build_reward(reward: RewardSpec):
     raise TypeError(f"reward must be a reward structure name or a callable of the robot state, got {reward!r}")
 
 
+def window_seed(seed: int, robot: int, window: int) -> int:
+    """Seed of `robot` at the start of episode window `window`: a run resumed at any window replays it exactly."""
+    if window == 0:
+        return seed + robot
+    return int(np.random.SeedSequence([seed, robot, window]).generate_state(1)[0])
+
+
 def split_robots(num_robots: int, num_workers: int) -> list[range]:
     """Contiguous robot index ranges, one per worker, sizes differing by at most one."""
     bounds = np.linspace(0, num_robots, num_workers + 1).round().astype(int)
@@ -91,7 +98,8 @@ class RobotGroup:
     watches it to tell a slow worker from a hung one.
     """
 
-    def __init__(self, robot_ids: Sequence[int], env_config: EnvConfig, reward: RewardSpec, seed: int, progress=None):
+    def __init__(self, robot_ids: Sequence[int], env_config: EnvConfig, reward: RewardSpec, seed: int, progress=None,
+                 start_window: int = 0):  # fmt: skip
         self.robot_ids = list(robot_ids)
         self.progress = np.zeros(2, np.int64) if progress is None else progress
         self.progress[1] = -1
@@ -101,8 +109,8 @@ class RobotGroup:
             self.envs.append(ICubDevelopEnv(env_config, reward=build_reward(reward)))
             self._finish()
         self._idle()
-        self.seeds = [seed + i for i in self.robot_ids]
-        self._seeded = False
+        self.seed = seed
+        self.window = start_window
 
     def _start(self, robot: int) -> None:
         self.progress[1] = robot
@@ -123,14 +131,13 @@ class RobotGroup:
         return int(self.progress[0]), int(self.progress[1])
 
     def reset(self) -> np.ndarray:
-        """Reset every robot; robot i is seeded with seed + i the first time. Returns obs (k, 505)."""
+        """Reset every robot for the current window, each seeded with `window_seed`. Returns obs (k, 505)."""
         obs = np.empty((len(self.envs), OBSERVATION_SIZE), np.float32)
         for k, env in enumerate(self.envs):
             self._start(self.robot_ids[k])
-            obs[k] = env.reset(seed=None if self._seeded else self.seeds[k])[0]
+            obs[k] = env.reset(seed=window_seed(self.seed, self.robot_ids[k], self.window))[0]
             self._finish()
         self._idle()
-        self._seeded = True
         return obs
 
     def step(self, actions: np.ndarray, window_end: bool):
@@ -152,12 +159,16 @@ class RobotGroup:
             o, r, term, _, info = env.step(actions[j])
             reward[j], terminated[j] = r, term
             blowup[j] = bool(info.pop("physics_blowup", False))
-            if term or window_end:
-                o, _ = env.reset()
+            if window_end:
+                o, _ = env.reset(seed=window_seed(self.seed, self.robot_ids[j], self.window + 1))
+            elif term:
+                o, _ = env.reset()  # in place: the robot's generator continues within the window
             obs[j] = o
             infos.append(info)
             self._finish()
         self._idle()
+        if window_end:
+            self.window += 1
         truncated = np.full(k, bool(window_end))
         return obs, reward, terminated, truncated, blowup, stack_infos(infos)
 
@@ -230,13 +241,15 @@ class _SharedArrays:
         return sum(s + (-s % 8) for s in sizes)
 
 
-def _worker_main(index, conn, robot_ids, env_config, reward, seed, progress_buffer, shared_buffer) -> None:
+def _worker_main(
+    index, conn, robot_ids, env_config, reward, seed, start_window, progress_buffer, shared_buffer
+) -> None:
     """Body of one worker process: build the robots, then serve reset/step/close commands until told to stop."""
     progress = np.frombuffer(progress_buffer, np.int64)
     progress[0] += 1  # alive: the imports are done
     shared = _SharedArrays(shared_buffer, len(robot_ids)) if shared_buffer is not None else None
     try:
-        group = RobotGroup(robot_ids, env_config, reward, seed, progress)
+        group = RobotGroup(robot_ids, env_config, reward, seed, progress, start_window)
     except BaseException:
         conn.send(("error", traceback.format_exc()))
         return
@@ -309,7 +322,7 @@ def _exit_reason(exitcode: int | None) -> str:
 class ProcessPool:
     """Worker processes on this machine, one pipe (and optionally one shared buffer) each."""
 
-    def __init__(self, slices, env_config, reward, seed, transport="shm", hang_timeout=HANG_TIMEOUT):
+    def __init__(self, slices, env_config, reward, seed, transport="shm", hang_timeout=HANG_TIMEOUT, start_window=0):
         self.slices = slices
         self.transport = transport
         self.hang_timeout = hang_timeout
@@ -323,7 +336,8 @@ class ProcessPool:
                     shared_buffer = ctx.RawArray("b", _SharedArrays.size(len(robots))) if transport == "shm" else None
                     process = ctx.Process(
                         target=_worker_main,
-                        args=(w, child, list(robots), env_config, reward, seed, progress_buffer, shared_buffer),
+                        args=(w, child, list(robots), env_config, reward, seed, start_window, progress_buffer,
+                              shared_buffer),
                         name=f"repro-robots-{w}",
                         daemon=True,
                     )
@@ -442,7 +456,8 @@ class VectorEnv:
         env_config: the task (`EnvConfig`); `episode_steps` is the window length in control steps.
         reward: a reward structure name for `repro.rewards.structures.make_reward`, or a picklable callable of the
             robot state (each robot gets its own deep copy).
-        seed: robot i is seeded with seed + i at its first reset.
+        seed: robot i is seeded with seed + i at its first reset, then with `window_seed` at each window's start.
+        start_episode: index of the first window (a resumed run restarts at its checkpoint's episode).
         backend: "process" (worker processes on this machine) or "ray" (Ray actors, local or a cluster).
         transport: process backend only: "shm" (shared memory) or "pipe" (everything pickled).
         hang_timeout: s a worker may go without finishing one robot's reset or step before it is declared hung.
@@ -467,6 +482,7 @@ class VectorEnv:
         transport: str = "shm",
         hang_timeout: float = HANG_TIMEOUT,
         ray_address: str | None = None,
+        start_episode: int = 0,
     ):
         env_config = EnvConfig() if env_config is None else env_config
         _check_count("num_robots", num_robots)
@@ -499,19 +515,19 @@ class VectorEnv:
         self.episode_steps = env_config.episode_steps
         self.backend = backend
         self.slices = split_robots(num_robots, num_workers)
-        self.episode = -1  # index of the current window; -1 before the first reset
-        self.window_step = 0
+        self.episode = start_episode - 1  # index of the current window; start_episode - 1 before the first reset
+        self.window_step = -1  # -1 before the first reset
         self._pool = None
 
         from repro.envs.model import prepare
 
         prepare()  # build the model cache once, before the workers race for it
         if backend == "process":
-            self._pool = ProcessPool(self.slices, env_config, reward, int(seed), transport, hang_timeout)
+            self._pool = ProcessPool(self.slices, env_config, reward, int(seed), transport, hang_timeout, start_episode)
         else:
             from repro.envs.ray_backend import RayPool
 
-            self._pool = RayPool(self.slices, env_config, reward, int(seed), hang_timeout, ray_address)
+            self._pool = RayPool(self.slices, env_config, reward, int(seed), hang_timeout, ray_address, start_episode)
 
         import gymnasium as gym
 
@@ -545,7 +561,7 @@ class VectorEnv:
 
     def step(self, actions):
         """Advance every robot one control step (see the class docstring for what comes back)."""
-        if self.episode < 0:
+        if self.window_step < 0:
             raise RuntimeError("call reset() before step()")
         actions = self._check_actions(actions)
         self.window_step += 1

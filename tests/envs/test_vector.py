@@ -10,7 +10,7 @@ import pytest
 
 from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
 from repro.envs.simulation import SimulationConfig
-from repro.envs.vector import VectorEnv, WorkerError, split_robots
+from repro.envs.vector import VectorEnv, WorkerError, split_robots, window_seed
 
 SEED = 11
 WINDOW = 4  # control steps per episode window
@@ -35,13 +35,15 @@ def random_actions(steps, robots, seed=0):
 
 
 def single_robot_rollout(robot, actions):
-    """What robot `robot` of a vector env must see: one env, seeded seed + robot, reset when done or at window end."""
+    """What robot `robot` of a vector env must see: one env, seeded seed + robot, reset when done, reseeded per window."""
     env = ICubDevelopEnv(CONFIG, reward=height_reward)
     obs = [env.reset(seed=SEED + robot)[0]]
     rewards, terminated = [], []
     for t, action in enumerate(actions):
         o, r, term, _, _ = env.step(action)
-        if term or (t + 1) % WINDOW == 0:
+        if (t + 1) % WINDOW == 0:
+            o, _ = env.reset(seed=window_seed(SEED, robot, (t + 1) // WINDOW))
+        elif term:
             o, _ = env.reset()
         obs.append(o)
         rewards.append(r)
