@@ -192,7 +192,7 @@ def plot_deployment_ratio(data: Mapping[str, pd.DataFrame], ax: Axes | None = No
     ax.axhline(1.0, color="0.5", linewidth=0.8, linestyle="--")
     ax.set_xticks(positions, [SKILL_LABELS[s] for s in SKILL_ORDER])
     ax.set_ylabel("deployed / trained\nmedian max reward")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="best")
     return ax
 
 
