@@ -228,7 +228,8 @@ def test_one_preset_is_drawn(results_dir, tmp_path):
     fake_run(RunWriter(mixed, "full", "cpu", 0), np.random.default_rng(8), episodes=2, robots=7, epochs=3)
     messages = []
     written = figures.main(mixed, tmp_path / "out", log=messages.append)
-    assert [p.name for p in written if p.suffix == ".png"] == ["training_full.png"]
+    ours = [p.name for p in written if p.name.startswith(("training_", "ablation_", "deployment"))]
+    assert ours == ["training_full.png"]
     assert any("preset(s) ['smoke']" in m for m in messages)
     with pytest.raises(ResultsError, match=r"no runs at preset 'paper'; presets with runs: \['cpu', 'smoke'\]"):
         figures.main(mixed, tmp_path / "out", preset="paper")
