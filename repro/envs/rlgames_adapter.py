@@ -38,7 +38,8 @@ from repro.envs.vector import HANG_TIMEOUT, VectorEnv
 ENV_NAME = "repro_icub"
 VECENV_TYPE = "REPRO_ICUB"
 RLGAMES_CPU_CONFIG = {"device": "cpu", "device_name": "cpu", "torch_compile": False}
-VECTOR_OPTIONS = ("num_workers", "env_config", "reward", "seed", "backend", "transport", "hang_timeout", "ray_address")
+VECTOR_OPTIONS = ("num_workers", "env_config", "reward", "seed", "backend", "transport", "hang_timeout", "ray_address",
+                  "start_episode")  # fmt: skip
 ENV_CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(EnvConfig))
 
 
@@ -97,6 +98,7 @@ def make_vector_env(num_robots: int, **options) -> VectorEnv:
         transport=options.get("transport", "shm"),
         hang_timeout=options.get("hang_timeout", HANG_TIMEOUT),
         ray_address=options.get("ray_address"),
+        start_episode=int(options.get("start_episode", 0)),
     )
 
 

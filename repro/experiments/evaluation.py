@@ -21,10 +21,9 @@ def load_policy(spec: RunSpec, checkpoint: Path):
     import gymnasium as gym
     from rl_games.torch_runner import Runner
 
+    import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
     from repro.envs.observation import OBSERVATION_SIZE
-    from repro.envs.rlgames_adapter import register
 
-    register()
     params = rl_games_params(spec)
     params["config"]["env_info"] = {  # the player must not start its own simulation workers
         "observation_space": gym.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32),

@@ -1,4 +1,4 @@
-"""The named experiments: the paper's full method, each ablation, and the deployment tests. Import-light (no simulator)."""
+"""The named experiments: the paper's method, each ablation and the deployment tests. Import-light (no simulator)."""
 
 from __future__ import annotations
 

@@ -108,7 +108,6 @@ def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
             "train_dir": str(spec.writer.path / "rl_games"),  # rl_games' own TensorBoard summaries live here
             "env_name": RL_GAMES_ENV,
             "env_config": {
-                "num_robots": preset.num_robots,
                 "num_workers": preset.num_workers,
                 "env_config": env_config(spec.experiment, preset),
                 "reward": spec.experiment.reward,
@@ -257,7 +256,8 @@ class TrainingObserver(AlgoObserver):
         self.ended_in_epoch = None
         self.spec.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         self.algo.save(str(self.spec.checkpoint_dir / f"episode{next_episode:04d}"))
-        self.spec.writer.update_run(episodes_done=next_episode, steps_per_second=self.recorder.progress.steps_per_second)
+        rate = self.recorder.progress.steps_per_second
+        self.spec.writer.update_run(episodes_done=next_episode, steps_per_second=rate)
         seed_everything(episode_seed(self.spec.seed, next_episode))
 
 
@@ -275,7 +275,7 @@ def train(spec: RunSpec, resume: bool = False, progress: bool = True) -> dict[st
     """
     from rl_games.torch_runner import Runner
 
-    from repro.envs.rlgames_adapter import register
+    import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
     from repro.rewards.skills import PASSING_SCORES
 
     if spec.experiment.is_deployment:
@@ -298,7 +298,6 @@ def train(spec: RunSpec, resume: bool = False, progress: bool = True) -> dict[st
 
     params = rl_games_params(spec, start_episode)
     writer.write_run(run_metadata(spec, params, "running", episodes_done=start_episode, started=time.time()))
-    register()
     recorder = EpisodeRecorder(writer, spec.preset.num_robots, spec.preset.episode_steps,
                                spec.preset.horizon_length, PASSING_SCORES, spec.preset.episodes,
                                start_episode=start_episode, progress=progress)  # fmt: skip
