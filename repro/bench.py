@@ -1,0 +1,467 @@
+"""`repro bench`: simulation throughput of this build against a naive PyBullet setup, on this machine, in one run.
+
+Every figure is control steps per second (60 Hz control, 4 physics substeps of 1/240 s), for robots lying on the
+ground under zero action (contact-heavy, the hard case) and under uniform random actions:
+
+(a)  naive: the iCub URDF from `icub-models` loaded as-is with PyBullet's default settings (no self-collision, no
+     `URDF_USE_INERTIA_FROM_FILE`, the original meshes; `URDF_MERGE_FIXED_LINKS` is the one flag it needs, since
+     PyBullet cannot read the state of the unmerged 213-link body), run by the same control loop: torque re-sent
+     every substep, then the state an env needs read back (base, joints, links with velocities, ground contacts).
+     Also measured with self-collision on, the like-for-like physics of (b).
+(b)  this build's single robot: `ICubDevelopEnv.step` (cleaned model, motor model, observation, reward), with
+     self-collision on.
+(c)  the vector env with 1 worker and with W workers, the same N robots (robot-steps per second, all robots).
+
+Also: shared memory against pipes for the vector env, where the single robot's step time goes, the learner's share
+of wall time in a short training at the `cpu` preset, and peak memory per robot (worker peak RSS / robots).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TIMED_SECONDS = 5.0  # s of stepping per measured case
+QUICK_SECONDS = 0.4  # s per case with --quick (a test of the bench, not a measurement)
+WARMUP_STEPS = 5  # control steps before timing starts
+NAIVE_SETTLE_STEPS = 90  # control steps the naive robot lies still before timing (as SimulationConfig.settle_steps)
+LEARNER_EPOCHS = 3  # rl_games epochs of the learner-share run; the first one is left out of the share
+QUICK_LEARNER_ROBOTS = 4
+QUICK_LEARNER_EPOCHS = 2
+BENCH_EPISODE_STEPS = 10**9  # no window end inside a measurement
+TARGET_SINGLE_OVER_NAIVE = 4.0  # (b) / (a), contact-heavy, self-collision on
+TARGET_WORKER_SCALING = 1.7  # (c) 2 workers / (c) 1 worker
+TARGET_MEMORY_PER_ROBOT = 60.0  # MB
+CASES = ("contact", "random")
+
+
+def bench_env_config():
+    """The task as measured: no clamp ramp (random actions are full random torques), no stagnation ending."""
+    from repro.envs.icub_env import EnvConfig
+
+    return EnvConfig(episode_steps=BENCH_EPISODE_STEPS, clamp=False, stagnation_steps=None)
+
+
+def _timed(step: Callable[[np.ndarray], None], actions: Callable[[], np.ndarray], seconds: float) -> float:
+    """Control steps per second of `step(actions())`, stepping for at least `seconds`."""
+    for _ in range(WARMUP_STEPS):
+        step(actions())
+    count, start = 0, time.perf_counter()
+    while True:
+        step(actions())
+        count += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            return count / elapsed
+
+
+def _case_actions(case: str, shape: tuple[int, ...], rng: np.random.Generator) -> Callable[[], np.ndarray]:
+    if case == "contact":
+        zero = np.zeros(shape)
+        return lambda: zero
+    return lambda: rng.uniform(-1.0, 1.0, shape)
+
+
+class NaiveRobot:
+    """The as-is iCub in PyBullet with default settings, stepped by the same control loop as this build."""
+
+    def __init__(self, self_collision: bool = False):
+        import pybullet as p
+        import pybullet_data
+
+        from repro.envs.joints import JOINT_NAMES, STALL_TORQUE
+        from repro.envs.model import source_urdf_path
+        from repro.envs.simulation import SUPINE_ORIENTATION
+
+        self.p = p
+        self.client = c = p.connect(p.DIRECT)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        self.plane = p.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), physicsClientId=c)
+        flags = p.URDF_MERGE_FIXED_LINKS | (p.URDF_USE_SELF_COLLISION if self_collision else 0)
+        with _silenced(1, 2):  # Bullet prints a warning per massless link and a line per merged one
+            self.robot = p.loadURDF(str(source_urdf_path()), [0, 0, 1], flags=flags, physicsClientId=c)
+        joints = {}
+        for i in range(p.getNumJoints(self.robot, physicsClientId=c)):
+            info = p.getJointInfo(self.robot, i, physicsClientId=c)
+            p.setJointMotorControl2(self.robot, i, p.VELOCITY_CONTROL, force=0, physicsClientId=c)
+            if info[2] == p.JOINT_REVOLUTE:
+                joints[info[1].decode()] = (i, info[8], info[9])
+        self.joint_ids = [joints[n][0] for n in JOINT_NAMES]
+        self.link_ids = list(range(p.getNumJoints(self.robot, physicsClientId=c)))
+        self.stall_torque = STALL_TORQUE
+        self.mass = sum(p.getDynamicsInfo(self.robot, i, physicsClientId=c)[0] for i in [-1, *self.link_ids])
+        q = np.clip(0.0, [joints[n][1] for n in JOINT_NAMES], [joints[n][2] for n in JOINT_NAMES])
+        p.resetBasePositionAndOrientation(self.robot, [0, 0, 1], SUPINE_ORIENTATION, physicsClientId=c)
+        for j, angle in zip(self.joint_ids, q, strict=True):
+            p.resetJointState(self.robot, j, float(angle), physicsClientId=c)
+        lowest = min(p.getAABB(self.robot, i, physicsClientId=c)[0][2] for i in [-1, *self.link_ids])
+        p.resetBasePositionAndOrientation(self.robot, [0, 0, 1.005 - lowest], SUPINE_ORIENTATION, physicsClientId=c)
+        zero = np.zeros(len(JOINT_NAMES))
+        for _ in range(NAIVE_SETTLE_STEPS):
+            self.step(zero)
+
+    def step(self, action: np.ndarray) -> None:
+        p, c, robot = self.p, self.client, self.robot
+        torque = (np.clip(action, -1, 1) * self.stall_torque).tolist()
+        for _ in range(4):
+            p.setJointMotorControlArray(robot, self.joint_ids, p.TORQUE_CONTROL, forces=torque, physicsClientId=c)
+            p.stepSimulation(physicsClientId=c)
+        self.read_state()
+
+    def read_state(self) -> None:
+        p, c, robot = self.p, self.client, self.robot
+        p.getBasePositionAndOrientation(robot, physicsClientId=c)
+        p.getBaseVelocity(robot, physicsClientId=c)
+        p.getJointStates(robot, self.joint_ids, physicsClientId=c)
+        p.getLinkStates(robot, self.link_ids, computeLinkVelocity=1, physicsClientId=c)
+        p.getContactPoints(robot, self.plane, physicsClientId=c)
+
+    def close(self) -> None:
+        self.p.disconnect(self.client)
+
+
+@contextlib.contextmanager
+def _silenced(*fds: int):
+    """Send these file descriptors to /dev/null (Bullet writes to the C streams, past Python's)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(fd) for fd in fds]
+    with open(os.devnull, "w") as devnull:
+        for fd in fds:
+            os.dup2(devnull.fileno(), fd)
+    try:
+        yield
+    finally:
+        for fd, copy in zip(fds, saved, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def measure_naive(seconds: float, self_collision: bool = False, seed: int = 0) -> dict[str, Any]:
+    """(a): rates of the naive setup, plus its mass (kg) to show what loading as-is gets wrong."""
+    robot = NaiveRobot(self_collision)
+    rng = np.random.default_rng(seed)
+    rates = {case: _timed(robot.step, _case_actions(case, (32,), rng), seconds) for case in CASES}
+    result = {"rates": rates, "mass_kg": robot.mass, "self_collision": self_collision}
+    robot.close()
+    return result
+
+
+def make_reward(name: str):
+    """The reward the single-robot figure includes: the named structure when the rewards package exists."""
+    try:
+        from repro.rewards.structures import make_reward as make
+    except ImportError:
+        return None
+    return make(name)
+
+
+def measure_single(seconds: float, reward_name: str = "graph", seed: int = 0) -> dict[str, Any]:
+    """(b): rates of `ICubDevelopEnv.step`, and where one contact-heavy step's time goes (ms)."""
+    from repro.envs.icub_env import ICubDevelopEnv
+
+    reward = make_reward(reward_name)
+    env = ICubDevelopEnv(bench_env_config(), reward=reward or _zero_reward)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    breakdown = single_step_breakdown(env, seconds)
+    env.reset(seed=seed)
+    rates = {case: _timed(env.step, _case_actions(case, (32,), rng), seconds) for case in CASES}
+    env.close()
+    return {"rates": rates, "reward": reward_name if reward else "none (rewards package missing)",
+            "breakdown_ms": breakdown}  # fmt: skip
+
+
+def _zero_reward(state):
+    return np.zeros(state.num_robots), {}
+
+
+def single_step_breakdown(env, seconds: float) -> dict[str, float]:
+    """Milliseconds per contact-heavy control step spent in each part of `ICubDevelopEnv.step`."""
+    import pybullet as p
+
+    from repro.envs.joints import motor_torque
+    from repro.envs.observation import build_observation
+
+    sim, c = env.sim, env.sim.client
+    substeps, dt = sim.config.substeps, sim.config.physics_dt
+    zero = np.zeros(len(sim.joint_ids))
+    state = sim.state()
+
+    def physics():
+        for _ in range(substeps):
+            p.setJointMotorControlArray(sim.robot, sim.joint_ids, p.TORQUE_CONTROL, forces=zero.tolist(),
+                                        physicsClientId=c)  # fmt: skip
+            p.stepSimulation(physicsClientId=c)
+
+    def motor_model():
+        inverse_inertia = sim.inverse_joint_inertia()
+        for _ in range(substeps):
+            qd = np.array([s[1] for s in p.getJointStates(sim.robot, sim.joint_ids, physicsClientId=c)])
+            motor_torque(zero, qd, inverse_inertia, dt)
+
+    parts = {
+        "physics": physics,
+        "motor_model": motor_model,
+        "state_readout": sim.state,
+        "observation": lambda: build_observation(state, env.config.ego_centric, env.config.cpg),
+        "reward": lambda: env.reward_function(state),
+    }
+    share = max(seconds / 4, 0.05)
+    out = {name: 1e3 / _timed(lambda _a, f=f: f(), lambda: zero, share) for name, f in parts.items()}
+    out["sum"] = sum(out.values())
+    out["env_step"] = 1e3 / _timed(env.step, lambda: zero, share)
+    return out
+
+
+def peak_rss_mb(pid: int) -> float:
+    """Peak resident memory of a process (VmHWM), MB."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError(f"no VmHWM for pid {pid}")
+
+
+def measure_vector(workers: int, robots: int, seconds: float, transport: str = "shm", cases=CASES, seed: int = 0):
+    """(c): total robot-steps per second of the vector env, and its workers' peak memory."""
+    from repro.envs.vector import VectorEnv
+
+    reward = "graph" if make_reward("graph") is not None else _zero_reward
+    rng = np.random.default_rng(seed)
+    with VectorEnv(robots, workers, bench_env_config(), reward=reward, seed=seed, transport=transport) as env:
+        env.reset()
+        rates = {}
+        for case in cases:
+            rates[case] = robots * _timed(env.step, _case_actions(case, (robots, 32), rng), seconds)
+        peaks = [peak_rss_mb(pid) for pid in env.worker_pids]
+    return {"rates": rates, "workers": workers, "robots": robots, "transport": transport,
+            "worker_peak_rss_mb": peaks, "memory_per_robot_mb": sum(peaks) / robots}  # fmt: skip
+
+
+class _EpochTimer:
+    """An rl_games observer that keeps each epoch's (env step, rollout, update, total) seconds."""
+
+    def __init__(self):
+        from rl_games.common.algo_observer import AlgoObserver
+
+        self.observer = AlgoObserver()
+        self.observer.after_init = self.after_init
+        self.epochs: list[tuple[float, float, float, float]] = []
+
+    def after_init(self, algo):
+        train_epoch = algo.train_epoch
+
+        def timed_epoch():
+            result = train_epoch()
+            self.epochs.append(tuple(float(x) for x in result[:4]))
+            return result
+
+        algo.train_epoch = timed_epoch
+        self.algo = algo
+
+
+def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOCHS) -> dict[str, Any]:
+    """The learner's share of wall time in a short rl_games training at the `cpu` preset (paper network)."""
+    from rl_games.torch_runner import Runner
+
+    import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
+    from repro.experiments.presets import CPU
+    from repro.experiments.registry import EXPERIMENTS
+    from repro.experiments.training import RunSpec, rl_games_params
+
+    preset = CPU.with_overrides(num_robots=robots, num_workers=workers)
+    timer = _EpochTimer()
+    with tempfile.TemporaryDirectory() as folder:
+        spec = RunSpec(EXPERIMENTS.get_experiment("full"), preset, seed=0, results_dir=Path(folder))
+        params = rl_games_params(spec)
+        params["config"].update(max_epochs=epochs, train_dir=folder)
+        runner = Runner(algo_observer=timer.observer)
+        with contextlib.redirect_stdout(io.StringIO()):  # rl_games prints its config and every epoch
+            runner.load({"params": params})
+            runner.run({"train": True, "play": False, "checkpoint": None, "sigma": None})
+        timer.algo.vec_env.close()
+    counted = timer.epochs[1:] or timer.epochs  # the first epoch carries one-time setup
+    env_s = sum(e[0] for e in counted)
+    update_s = sum(e[2] for e in counted)
+    total_s = sum(e[3] for e in counted)
+    return {"preset": preset.name, "robots": preset.num_robots, "workers": workers, "units": list(preset.units),
+            "horizon_length": preset.horizon_length, "minibatch_size": preset.minibatch_size,
+            "mini_epochs": preset.ppo.mini_epochs, "epochs_counted": len(counted), "env_step_s": env_s,
+            "update_s": update_s, "total_s": total_s, "learner_share": 1.0 - env_s / total_s,
+            "source": "repro.experiments.training.rl_games_params(cpu preset) run through rl_games Runner"}  # fmt: skip
+
+
+def machine_info() -> dict[str, Any]:
+    from repro.envs.vector import available_cores
+
+    cpu = platform.processor() or "unknown"
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    versions = {}
+    for package in ("pybullet", "numpy", "torch", "rl-games"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            versions[package] = metadata.version(package)
+    return {"cpu": cpu, "cores": available_cores(), "platform": platform.platform(),
+            "python": platform.python_version(), "load_average_at_start": list(os.getloadavg()),
+            "versions": versions}  # fmt: skip
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 else float("nan")
+
+
+def run(seconds: float, workers: int, robots: int, learner_robots: int | None = None,
+        learner_epochs: int = LEARNER_EPOCHS, log=print) -> dict[str, Any]:  # fmt: skip
+    """Every measurement of `repro bench`, as one JSON-ready dict."""
+    started = time.perf_counter()
+    results: dict[str, Any] = {"machine": machine_info(), "seconds_per_case": seconds}
+    steps = [
+        ("naive", lambda: measure_naive(seconds)),
+        ("naive_self_collision", lambda: measure_naive(seconds, self_collision=True)),
+        ("single", lambda: measure_single(seconds)),
+        ("vector_1", lambda: measure_vector(1, robots, seconds)),
+        (f"vector_{workers}", lambda: measure_vector(workers, robots, seconds)),
+        (f"vector_{workers}_pipe", lambda: measure_vector(workers, robots, seconds, "pipe", cases=("random",))),
+        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs)),
+    ]
+    for name, measure in steps:
+        log(f"  measuring {name} ...", flush=True)
+        results[name] = measure()
+
+    def rate(key: str, case: str) -> float:
+        return results[key]["rates"][case]
+
+    many = f"vector_{workers}"
+    memory = min(results["vector_1"]["memory_per_robot_mb"], results[many]["memory_per_robot_mb"])
+    if workers > 1:  # one worker: base + N m; W workers: W base + N m (m: a robot's own memory)
+        one, all_ = sum(results["vector_1"]["worker_peak_rss_mb"]), sum(results[many]["worker_peak_rss_mb"])
+        results["memory_model_mb"] = {"per_worker_process": (all_ - one) / (workers - 1),
+                                      "per_robot": (workers * one - all_) / (robots * (workers - 1))}  # fmt: skip
+    results["ratios"] = {
+        "single_over_naive_contact": _ratio(rate("single", "contact"), rate("naive", "contact")),
+        "single_over_naive_random": _ratio(rate("single", "random"), rate("naive", "random")),
+        "single_over_naive_self_collision_contact": _ratio(
+            rate("single", "contact"), rate("naive_self_collision", "contact")
+        ),
+        f"vector_{workers}_over_1_contact": _ratio(rate(many, "contact"), rate("vector_1", "contact")),
+        f"vector_{workers}_over_1_random": _ratio(rate(many, "random"), rate("vector_1", "random")),
+        "shm_over_pipe_random": _ratio(rate(many, "random"), rate(f"{many}_pipe", "random")),
+        "learner_share": results["learner"]["learner_share"],
+        "memory_per_robot_mb": memory,
+    }
+    ratios = results["ratios"]
+    results["targets"] = {
+        "single_over_naive_contact": _target(ratios["single_over_naive_contact"], TARGET_SINGLE_OVER_NAIVE, ">="),
+        f"vector_{workers}_over_1_contact": _target(
+            ratios[f"vector_{workers}_over_1_contact"], TARGET_WORKER_SCALING if workers == 2 else None, ">="
+        ),
+        "memory_per_robot_mb": _target(memory, TARGET_MEMORY_PER_ROBOT, "<"),
+    }
+    results["wall_time_s"] = time.perf_counter() - started
+    return results
+
+
+def _target(measured: float, target: float | None, relation: str) -> dict[str, Any]:
+    if target is None:  # the scaling target is stated for 2 workers
+        return {"measured": measured, "target": None, "met": None}
+    met = measured >= target if relation == ">=" else measured < target
+    return {"measured": measured, "target": f"{relation} {target}", "met": bool(met)}
+
+
+def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
+    """The human-readable table of a bench run."""
+    m = results["machine"]
+    rows = [
+        ("(a) naive: as-is URDF, PyBullet defaults", "naive", 1),
+        ("(a') naive + self-collision", "naive_self_collision", 1),
+        ("(b) this build, 1 robot, self-collision on", "single", 1),
+        (f"(c) vector env, 1 worker, {robots} robots", "vector_1", robots),
+        (f"(c) vector env, {workers} workers, {robots} robots", f"vector_{workers}", robots),
+        ("(c) same, pipes instead of shared memory", f"vector_{workers}_pipe", robots),
+    ]
+    lines = [
+        f"repro bench: {m['cpu']}, {m['cores']} cores, load average {m['load_average_at_start'][0]:.2f} at start",
+        "control steps/s (60 Hz control, 4 substeps); vector rows are all robots together",
+        f"{'case':50s} {'contact (zero action)':>22s} {'random actions':>15s}",
+    ]
+    for label, key, _ in rows:
+        rates = results[key]["rates"]
+        cells = [f"{rates[c]:22.0f}" if c in rates else f"{'-':>22s}" for c in ("contact",)]
+        cells += [f"{rates['random']:15.0f}" if "random" in rates else f"{'-':>15s}"]
+        lines.append(f"{label:50s} {cells[0]} {cells[1]}")
+    r = results["ratios"]
+    lines += [
+        "",
+        f"(b)/(a) contact {r['single_over_naive_contact']:.2f}x (target >= {TARGET_SINGLE_OVER_NAIVE}), random "
+        f"{r['single_over_naive_random']:.2f}x; (b)/(a') contact {r['single_over_naive_self_collision_contact']:.2f}x",
+        f"(c) {workers} workers / 1 worker: contact {r[f'vector_{workers}_over_1_contact']:.2f}x, random "
+        f"{r[f'vector_{workers}_over_1_random']:.2f}x (target >= {TARGET_WORKER_SCALING} for 2 workers)",
+        f"shared memory / pipes: {r['shm_over_pipe_random']:.3f}x",
+        f"peak memory per robot: {r['memory_per_robot_mb']:.1f} MB (target < {TARGET_MEMORY_PER_ROBOT:.0f} MB)"
+        + _memory_model(results),
+        f"learner share of wall time ({results['learner']['preset']} preset, {results['learner']['robots']} robots): "
+        f"{r['learner_share']:.1%}",
+        "(b) step time, ms: " + ", ".join(f"{k} {v:.2f}" for k, v in results["single"]["breakdown_ms"].items()),
+        f"wall time {results['wall_time_s']:.0f} s",
+    ]
+    return "\n".join(lines)
+
+
+def _memory_model(results: dict[str, Any]) -> str:
+    model = results.get("memory_model_mb")
+    if not model:
+        return ""
+    return f"; a worker process {model['per_worker_process']:.0f} MB + {model['per_robot']:.0f} MB per robot"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`repro bench`: measure, print the table, optionally write the JSON. Returns the exit status."""
+    from repro.envs.vector import available_cores
+
+    parser = argparse.ArgumentParser(prog="repro bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", type=Path, metavar="PATH", help="also write every figure to this JSON file")
+    parser.add_argument("--seconds", type=float, default=TIMED_SECONDS, help="timed seconds per case (default 5)")
+    parser.add_argument("--workers", type=int, default=max(2, available_cores()),
+                        help="workers of the parallel vector env row (default: cores, at least 2)")  # fmt: skip
+    parser.add_argument("--robots", type=int, default=None, help="robots in the vector env rows (default 2 x workers)")
+    parser.add_argument("--quick", action="store_true", help="a fast smoke run (figures are not measurements)")
+    args = parser.parse_args(argv)
+    if not args.seconds > 0:
+        parser.error(f"--seconds must be positive, got {args.seconds}")
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
+    robots = args.robots if args.robots is not None else 2 * args.workers
+    if robots < args.workers:
+        parser.error(f"--robots ({robots}) must be at least --workers ({args.workers})")
+    seconds = QUICK_SECONDS if args.quick else args.seconds
+    learner_robots = QUICK_LEARNER_ROBOTS if args.quick else None
+    learner_epochs = QUICK_LEARNER_EPOCHS if args.quick else LEARNER_EPOCHS
+    print(f"repro bench: {seconds:g} s per case, {args.workers} workers, {robots} robots", flush=True)
+    results = run(seconds, args.workers, robots, learner_robots, learner_epochs)
+    results["quick"] = args.quick
+    print(format_table(results, args.workers, robots))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
