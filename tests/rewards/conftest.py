@@ -158,6 +158,38 @@ def canonical_poses(poser: Poser, crawl_speed: float, walk_speed: float) -> dict
     return {pose.name: pose for pose in poses}
 
 
+def make_random_state(n: int, seed: int = 0) -> RobotState:
+    """A random (not physical) state: arbitrary positions, unit quaternions, velocities and contacts."""
+    rng = np.random.default_rng(seed)
+    b, j = len(BODY_NAMES), len(JOINT_NAMES)
+
+    def quaternions(*shape):
+        q = rng.normal(size=(*shape, 4))
+        return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+    body_position = rng.uniform(-0.5, 0.5, (n, b, 3)) + [0, 0, 0.5]
+    return RobotState(
+        base_position=body_position[:, 0].copy(),
+        base_orientation=quaternions(n),
+        base_linear_velocity=rng.normal(size=(n, 3)),
+        base_angular_velocity=rng.normal(size=(n, 3)),
+        joint_position=rng.normal(size=(n, j)),
+        joint_velocity=rng.normal(size=(n, j)),
+        body_position=body_position,
+        body_orientation=quaternions(n, b),
+        body_linear_velocity=rng.normal(size=(n, b, 3)),
+        body_angular_velocity=rng.normal(size=(n, b, 3)),
+        body_contact=rng.random((n, b)) < 0.3,
+        time=rng.uniform(0, 50, n),
+    )
+
+
+@pytest.fixture
+def random_state():
+    """`random_state(n, seed=0)`: a random (not physical) state of n robots."""
+    return make_random_state
+
+
 @pytest.fixture(scope="module")
 def sim():
     simulation = Simulation()
@@ -168,3 +200,10 @@ def sim():
 @pytest.fixture(scope="module")
 def poser(sim):
     return Poser(sim)
+
+
+@pytest.fixture(scope="module")
+def poses(poser):
+    from repro.rewards.skills import CRAWL_SPEED, WALK_SPEED
+
+    return canonical_poses(poser, CRAWL_SPEED, WALK_SPEED)

@@ -1,0 +1,137 @@
+"""Skill rewards on canonical poses of the real model in PyBullet: each is high in its own pose, clearly lower in
+the poses before it, has a gradient from them; the model constants in skills.py are re-measured."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from repro.envs.joints import JOINT_NAMES
+from repro.envs.state import BODY_NAMES, RobotState, body_axis
+from repro.rewards import skills as S
+from repro.rewards.skills import Posture
+
+# The pose each skill is about, and the poses a robot passes through before it (the developmental order).
+OWN_POSE = {
+    "roll_over": "prone",
+    "kneel": "hands_and_knees",
+    "crouch": "crouch",
+    "crawl": "crawling",
+    "stand": "standing",
+    "walk": "walking",
+}
+EARLIER_POSES = {
+    "roll_over": ("supine",),
+    "kneel": ("supine", "prone"),
+    "crouch": ("supine", "prone", "hands_and_knees"),
+    "crawl": ("supine", "prone", "hands_and_knees"),
+    "stand": ("supine", "prone", "hands_and_knees", "crawling", "crouch"),
+    "walk": ("supine", "prone", "hands_and_knees", "crawling", "crouch", "standing"),
+}
+# The pose of the skill(s) that unlock each skill in the paper's graph (supine for the first skill).
+PARENT_POSES = {
+    "roll_over": ("supine",),
+    "kneel": ("prone",),
+    "crouch": ("hands_and_knees",),
+    "crawl": ("hands_and_knees",),
+    "stand": ("crouch", "crawling"),
+    "walk": ("standing",),
+}
+OWN_MIN = 0.95  # a skill's reward in its own canonical pose
+CLEAR_GAP = 0.3  # own-pose reward minus any earlier pose's reward
+NOT_FLAT = 0.01  # a skill's reward in a parent's pose is above this (there is something to climb)
+
+
+@pytest.fixture(scope="module")
+def rewards(poses):
+    return {name: S.skill_rewards(pose.state) for name, pose in poses.items()}
+
+
+def test_canonical_poses_touch_as_intended(poses):
+    """The canonical poses rest on the supports they are meant to (contact readout from the real simulation)."""
+    touching = {
+        name: {body for body, c in zip(BODY_NAMES, pose.state.body_contact[0], strict=True) if c}
+        for name, pose in poses.items()
+    }
+    assert touching["standing"] == touching["walking"] == {"l_ankle_2", "r_ankle_2"}
+    assert touching["crouch"] == {"l_ankle_2", "r_ankle_2"}
+    assert touching["hands_and_knees"] == {"l_hand", "r_hand", "l_lower_leg", "r_lower_leg"}
+    assert {"chest", "root_link"} <= touching["supine"]
+    assert {"chest", "head", "l_upper_leg", "r_upper_leg"} <= touching["prone"]
+
+
+def test_chest_frame_and_forward_direction(poses):
+    """The chest frame is +x left, +y up, +z front; forward is the front upright and the head direction lying."""
+    standing = poses["standing"].state  # built facing world +x, the robot's left on world +y
+    np.testing.assert_allclose(body_axis(standing, "chest", 0)[0], [0, 1, 0], atol=1e-3)
+    np.testing.assert_allclose(body_axis(standing, "chest", 1)[0], [0, 0, 1], atol=1e-3)
+    np.testing.assert_allclose(body_axis(standing, "chest", 2)[0], [1, 0, 0], atol=1e-3)
+    expected = {"standing": 1, "crouch": 1, "hands_and_knees": 1, "prone": 1, "supine": -1}  # supine: head to -x
+    for name, sign in expected.items():
+        forward = S.forward_direction(poses[name].state)[0]
+        assert np.linalg.norm(forward) == pytest.approx(1.0) and forward[2] == 0.0
+        assert forward @ [sign, 0, 0] > 0.99, (name, forward)
+    assert S.posture(poses["walking"].state).forward_speed[0] == pytest.approx(1.5 * S.WALK_SPEED)
+
+
+def test_model_constants_are_measured(poses):
+    """The heights and widths in skills.py match the canonical poses measured on the model (within 5 mm)."""
+    measured = {name: S.posture(pose.state) for name, pose in poses.items()}
+    checks = {
+        "STAND_PELVIS_HEIGHT": measured["standing"].pelvis_height,
+        "CROUCH_PELVIS_HEIGHT": measured["crouch"].pelvis_height,
+        "HANDS_KNEES_PELVIS_HEIGHT": measured["hands_and_knees"].pelvis_height,
+        "HANDS_KNEES_SHOULDER_HEIGHT": measured["hands_and_knees"].shoulder_height,
+        "PRONE_PELVIS_HEIGHT": measured["prone"].pelvis_height,
+        "PRONE_SHOULDER_HEIGHT": measured["prone"].shoulder_height,
+        "HIP_WIDTH": measured["standing"].knee_separation,
+    }
+    for constant, value in checks.items():
+        assert getattr(S, constant) == pytest.approx(value[0], abs=0.005), constant
+    crouch = poses["crouch"].joint_position  # the pose CROUCH_PELVIS_HEIGHT documents
+    assert crouch[JOINT_NAMES.index("l_hip_pitch")] == 1.8 and crouch[JOINT_NAMES.index("l_knee")] == -2.1
+
+
+@pytest.mark.parametrize("skill", S.SKILL_NAMES)
+def test_high_in_own_pose_lower_before(skill, rewards):
+    """A skill's reward is high in its own pose and clearly lower (below its passing score) in every earlier pose."""
+    own = rewards[OWN_POSE[skill]][skill][0]
+    assert own >= OWN_MIN and own > S.PASSING_SCORES[skill]
+    for earlier in EARLIER_POSES[skill]:
+        value = rewards[earlier][skill][0]
+        assert value < S.PASSING_SCORES[skill], (earlier, value)
+        assert value <= own - CLEAR_GAP, (earlier, value)
+
+
+def _blend(a: Posture, b: Posture, t: float) -> Posture:
+    """Posture a moved a fraction t toward b (continuous fields linearly; foot contact switches half way)."""
+    values = {}
+    for f in fields(Posture):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        values[f.name] = (y if t >= 0.5 else x) if x.dtype == bool else (1 - t) * x + t * y
+    return Posture(**values)
+
+
+@pytest.mark.parametrize("skill", S.SKILL_NAMES)
+def test_gradient_from_parent_poses(skill, poses):
+    """From each pose that unlocks a skill, its reward is not flat: above 0.01 and rising toward the skill's pose."""
+    target = S.posture(poses[OWN_POSE[skill]].state)
+    for parent in PARENT_POSES[skill]:
+        start = S.posture(poses[parent].state)
+        path = np.array([S.SKILLS_OF_POSTURE[skill](_blend(start, target, t))[0] for t in np.linspace(0, 1, 11)])
+        assert path[0] > NOT_FLAT, parent
+        assert path[1] > path[0], parent
+        assert np.all(np.diff(path) >= -1e-12), (parent, path)
+        assert path[-1] >= OWN_MIN
+
+
+def test_real_states_vectorize(poses):
+    """Skill rewards of the canonical poses stacked into one state equal those of each pose alone."""
+    states = [pose.state for pose in poses.values()]
+    together = S.skill_rewards(RobotState.stack(states))
+    for i, state in enumerate(states):
+        alone = S.skill_rewards(state)
+        for skill in S.SKILL_NAMES:
+            assert together[skill][i] == alone[skill][0]

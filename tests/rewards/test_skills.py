@@ -1,0 +1,216 @@
+"""The tolerance primitive and the skill rewards: boundary tables, ranges, vectorization, name errors."""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+
+from repro.envs.state import RobotState
+from repro.rewards import skills as S
+from repro.rewards.skills import Posture, tolerance
+
+V = S.VALUE_AT_MARGIN
+C45 = np.cos(np.pi / 4)
+C30 = np.cos(np.pi / 6)
+
+TOLERANCE_TABLE = [
+    # x, bounds, margin, sigmoid, value_at_margin, expected
+    (0.5, (0.0, 1.0), 1.0, "gaussian", 0.1, 1.0),
+    (0.0, (0.0, 1.0), 1.0, "gaussian", 0.1, 1.0),
+    (1.0, (0.0, 1.0), 1.0, "gaussian", 0.1, 1.0),
+    (2.0, (0.0, 1.0), 1.0, "gaussian", 0.1, 0.1),
+    (-1.0, (0.0, 1.0), 1.0, "gaussian", 0.1, 0.1),
+    (1.5, (0.0, 1.0), 1.0, "gaussian", 0.1, 0.1**0.25),
+    (3.0, (0.0, 1.0), 1.0, "gaussian", 0.1, 0.1**4),
+    (4.0, (0.0, 1.0), 2.0, "gaussian", 0.5, 0.5**2.25),
+    (2.0, (0.0, 1.0), 1.0, "long_tail", 0.1, 0.1),
+    (3.0, (0.0, 1.0), 1.0, "long_tail", 0.1, 1 / (1 + 9 * 4)),
+    (2.0, (0.0, 1.0), 1.0, "linear", 0.1, 0.1),
+    (1.5, (0.0, 1.0), 1.0, "linear", 0.1, 0.55),
+    (5.0, (0.0, 1.0), 1.0, "linear", 0.1, 0.0),
+    (1.0, (0.0, 1.0), 0.0, "gaussian", 0.1, 1.0),
+    (1.0 + 1e-9, (0.0, 1.0), 0.0, "gaussian", 0.1, 0.0),
+    (1e9, (0.0, np.inf), 1.0, "gaussian", 0.1, 1.0),
+    (-1e9, (-np.inf, 0.0), 1.0, "gaussian", 0.1, 1.0),
+]
+
+
+@pytest.mark.parametrize("x, bounds, margin, sigmoid, value, expected", TOLERANCE_TABLE)
+def test_tolerance_table(x, bounds, margin, sigmoid, value, expected):
+    """tolerance() is 1 inside the bounds, value_at_margin one margin outside, and follows its sigmoid's shape."""
+    assert tolerance(x, bounds, margin, sigmoid, value) == pytest.approx(expected, abs=1e-12)
+
+
+def test_tolerance_keeps_shape_and_range():
+    """tolerance() returns the input's shape with values in [0, 1], decreasing with distance from the bounds."""
+    x = np.linspace(-5, 5, 121).reshape(11, 11)
+    for sigmoid in ("gaussian", "long_tail", "linear"):
+        value = tolerance(x, (-1.0, 1.0), 1.5, sigmoid)
+        assert value.shape == x.shape
+        assert np.all((value >= 0) & (value <= 1))
+        outside = np.linspace(1.0, 5.0, 50)
+        assert np.all(np.diff(tolerance(outside, (-1.0, 1.0), 1.5, sigmoid)) <= 0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"bounds": (1.0, 0.0)}, "lower <= upper"),
+        ({"margin": -1.0}, "margin must be >= 0"),
+        ({"sigmoid": "cubic"}, "unknown sigmoid 'cubic'; valid: gaussian, long_tail, linear"),
+        ({"value_at_margin": 0.0}, "value_at_margin must be in (0, 1)"),
+        ({"value_at_margin": 1.0}, "value_at_margin must be in (0, 1)"),
+    ],
+)
+def test_tolerance_rejects_bad_arguments(kwargs, message):
+    """Bad tolerance() arguments raise a ValueError naming the problem."""
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        tolerance(0.0, **{"bounds": (0.0, 1.0), "margin": 1.0, **kwargs})
+
+
+# Postures in which each skill is fully met (all conditions inside their bounds).
+HANDS_KNEES = Posture.of(
+    facing_up=-0.85,
+    spine_up=0.5,
+    pelvis_height=S.HANDS_KNEES_PELVIS_HEIGHT,
+    shoulder_height=S.HANDS_KNEES_SHOULDER_HEIGHT,
+    thigh_forward=0.0,
+    knee_separation=S.HIP_WIDTH,
+    forward_speed=0.0,
+    hands_knees_contacts=4,
+    foot_contact=False,
+    non_foot_contacts=4,
+)
+CROUCH = Posture.of(
+    facing_up=0.0,
+    spine_up=1.0,
+    pelvis_height=S.CROUCH_PELVIS_HEIGHT,
+    shoulder_height=0.5,
+    thigh_forward=0.96,
+    knee_separation=S.HIP_WIDTH,
+    forward_speed=0.0,
+    hands_knees_contacts=0,
+    foot_contact=True,
+    non_foot_contacts=0,
+)
+STANDING = replace(CROUCH, pelvis_height=np.array([S.STAND_PELVIS_HEIGHT]), thigh_forward=np.array([0.0]))
+HK_LOW = S.HANDS_KNEES_PELVIS_HEIGHT * (1 - S.HANDS_KNEES_HEIGHT_TOLERANCE)
+HK_HIGH = S.HANDS_KNEES_PELVIS_HEIGHT * (1 + S.HANDS_KNEES_HEIGHT_TOLERANCE)
+STAND_LOW = S.STAND_HEIGHT_FRACTION * S.STAND_PELVIS_HEIGHT
+
+# skill, base posture, changed fields, expected value (worked out by hand from the definitions in skills.py)
+SKILL_TABLE = [
+    ("roll_over", HANDS_KNEES, {"facing_up": -1.0}, 1.0),
+    ("roll_over", HANDS_KNEES, {"facing_up": -C45}, 1.0),
+    ("roll_over", HANDS_KNEES, {"facing_up": 1.0}, V),  # supine
+    ("roll_over", HANDS_KNEES, {"facing_up": 0.0}, V ** ((C45 / (1 + C45)) ** 2)),  # on the side, or upright
+    ("kneel", HANDS_KNEES, {}, 1.0),
+    ("kneel", HANDS_KNEES, {"pelvis_height": HK_LOW}, 1.0),
+    ("kneel", HANDS_KNEES, {"pelvis_height": HK_HIGH}, 1.0),
+    ("kneel", HANDS_KNEES, {"pelvis_height": S.PRONE_PELVIS_HEIGHT}, V**0.25),
+    (
+        "kneel",
+        HANDS_KNEES,
+        {"pelvis_height": S.PRONE_PELVIS_HEIGHT, "shoulder_height": S.PRONE_SHOULDER_HEIGHT},
+        V**0.5,
+    ),
+    ("kneel", HANDS_KNEES, {"hands_knees_contacts": 0}, V**0.25),
+    ("kneel", HANDS_KNEES, {"hands_knees_contacts": 2}, V ** (0.25**2)),
+    ("kneel", HANDS_KNEES, {"facing_up": 1.0}, V**0.25),
+    ("crawl", HANDS_KNEES, {}, V),  # not moving
+    ("crawl", HANDS_KNEES, {"forward_speed": S.CRAWL_SPEED}, 1.0),
+    ("crawl", HANDS_KNEES, {"forward_speed": 3 * S.CRAWL_SPEED}, 1.0),
+    ("crawl", HANDS_KNEES, {"forward_speed": S.CRAWL_SPEED / 2}, V**0.25),
+    ("crawl", HANDS_KNEES, {"forward_speed": -S.CRAWL_SPEED}, V**4),  # backward
+    ("crawl", HANDS_KNEES, {"forward_speed": S.CRAWL_SPEED, "hands_knees_contacts": 0}, V**0.25),
+    ("crouch", CROUCH, {}, 1.0),
+    ("crouch", CROUCH, {"spine_up": C30}, 1.0),
+    ("crouch", CROUCH, {"spine_up": 0.0}, V**0.25),  # lying
+    ("crouch", CROUCH, {"thigh_forward": S.THIGH_FORWARD_MIN}, 1.0),
+    ("crouch", CROUCH, {"thigh_forward": 0.0}, V**0.25),  # thighs vertical
+    ("crouch", CROUCH, {"knee_separation": S.KNEES_CLOSE_MAX}, 1.0),
+    ("crouch", CROUCH, {"knee_separation": S.KNEES_CLOSE_MAX + S.HIP_WIDTH}, V**0.25),
+    ("crouch", CROUCH, {"non_foot_contacts": 4, "foot_contact": False}, V**0.25),  # on hands and knees
+    ("crouch", CROUCH, {"non_foot_contacts": 0, "foot_contact": False}, V ** (0.2**2 / 4)),  # airborne
+    ("stand", STANDING, {}, 1.0),
+    ("stand", STANDING, {"pelvis_height": STAND_LOW}, 1.0),
+    ("stand", STANDING, {"pelvis_height": 1.0}, 1.0),
+    ("stand", STANDING, {"pelvis_height": S.CROUCH_PELVIS_HEIGHT}, V ** (1 / 3)),
+    ("stand", STANDING, {"spine_up": 0.0}, V ** (1 / 3)),
+    ("stand", STANDING, {"non_foot_contacts": 5}, V ** (1 / 3)),
+    ("stand", STANDING, {"non_foot_contacts": 1}, V ** (0.2**2 / 3)),
+    ("walk", STANDING, {}, V),  # standing still
+    ("walk", STANDING, {"forward_speed": S.WALK_SPEED}, 1.0),
+    ("walk", STANDING, {"forward_speed": S.WALK_SPEED / 2}, V**0.25),
+    ("walk", STANDING, {"forward_speed": S.WALK_SPEED, "pelvis_height": S.CROUCH_PELVIS_HEIGHT}, V ** (1 / 3)),
+]
+
+
+@pytest.mark.parametrize("skill, base, changes, expected", SKILL_TABLE)
+def test_skill_table(skill, base, changes, expected):
+    """Each skill reward takes its hand-computed value at its bounds and at the preceding pose's values."""
+    posture = replace(base, **{name: np.atleast_1d(value) for name, value in changes.items()})
+    assert S.SKILLS_OF_POSTURE[skill](posture)[0] == pytest.approx(expected, abs=1e-12)
+
+
+def random_postures(n: int, seed: int = 0) -> Posture:
+    rng = np.random.default_rng(seed)
+    return Posture.of(
+        facing_up=rng.uniform(-1, 1, n),
+        spine_up=rng.uniform(-1, 1, n),
+        pelvis_height=rng.uniform(0, 1, n),
+        shoulder_height=rng.uniform(0, 1.2, n),
+        thigh_forward=rng.uniform(-1, 1, n),
+        knee_separation=rng.uniform(0, 0.5, n),
+        forward_speed=rng.uniform(-1, 1, n),
+        hands_knees_contacts=rng.integers(0, 5, n).astype(float),
+        foot_contact=rng.random(n) < 0.5,
+        non_foot_contacts=rng.integers(0, 20, n).astype(float),
+    )
+
+
+def test_skill_rewards_are_in_unit_interval():
+    """Every skill reward is finite and in [0, 1] over random postures, with shape (N,)."""
+    rewards = S.skill_rewards_of(random_postures(2000))
+    assert tuple(rewards) == S.SKILL_NAMES
+    for value in rewards.values():
+        assert value.shape == (2000,)
+        assert np.all(np.isfinite(value)) and np.all((value >= 0) & (value <= 1))
+
+
+def test_vectorized_equals_single_robots(random_state):
+    """Skill rewards and postures of N robots at once equal those of each robot alone (stack / select)."""
+    singles = [random_state(1, seed) for seed in range(7)]
+    stacked = RobotState.stack(singles)
+    together = S.skill_rewards(stacked)
+    for i, single in enumerate(singles):
+        alone = S.skill_rewards(single)
+        selected = S.skill_rewards(stacked.select(i))
+        for skill in S.SKILL_NAMES:
+            assert together[skill][i] == alone[skill][0] == selected[skill][0]
+    posture = S.posture(stacked)
+    for f in fields(Posture):
+        assert getattr(posture, f.name).shape == (7,)
+
+
+def test_skills_registry_and_names(random_state):
+    """SKILLS holds exactly the six skills in order; unknown names raise listing the valid ones."""
+    assert S.SKILL_NAMES == ("roll_over", "kneel", "crouch", "crawl", "stand", "walk")
+    assert tuple(S.SKILLS) == S.SKILL_NAMES == tuple(S.PASSING_SCORES)
+    assert all(0.0 <= score <= 1.0 for score in S.PASSING_SCORES.values())
+    state = random_state(3)
+    for name, function in S.SKILLS.items():
+        assert function.__name__ == name
+        np.testing.assert_array_equal(function(state), S.skill_rewards(state)[name])
+    with pytest.raises(KeyError, match="unknown skill 'fly'; valid: roll_over, kneel, crouch, crawl, stand, walk"):
+        S.SKILLS["fly"]
+    with pytest.raises(ValueError, match="unknown skill 'fly'; valid: roll_over, kneel"):
+        S.check_skill("fly")
+
+
+def test_posture_of_requires_every_field():
+    """Posture.of refuses a posture with missing fields, naming them."""
+    with pytest.raises(ValueError, match=r"missing posture fields: \['spine_up'\]"):
+        Posture.of(**{f.name: 0.0 for f in fields(Posture) if f.name != "spine_up"})
