@@ -46,6 +46,7 @@ TARGET_SINGLE_OVER_NAIVE = 4.0  # (b) / (a), contact-heavy, self-collision on
 TARGET_WORKER_SCALING = 1.7  # (c) 2 workers / (c) 1 worker
 TARGET_MEMORY_PER_ROBOT = 60.0  # MB
 CASES = ("contact", "random")
+BUSY_LOAD = 0.5  # 1-minute load average above which the table warns that other work shared the cores
 
 
 def bench_env_config():
@@ -374,6 +375,7 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         "memory_per_robot_mb": _target(memory, TARGET_MEMORY_PER_ROBOT, "<"),
     }
     results["wall_time_s"] = time.perf_counter() - started
+    results["machine"]["load_average_at_end"] = list(os.getloadavg())
     return results
 
 
@@ -420,6 +422,11 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         "(b) step time, ms: " + ", ".join(f"{k} {v:.2f}" for k, v in results["single"]["breakdown_ms"].items()),
         f"wall time {results['wall_time_s']:.0f} s",
     ]
+    if m["load_average_at_start"][0] > BUSY_LOAD:
+        lines.append(
+            f"note: load average {m['load_average_at_start'][0]:.2f} at start: other work shared the cores, so the "
+            "multi-worker figures are lower bounds"
+        )
     return "\n".join(lines)
 
 

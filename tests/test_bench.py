@@ -1,0 +1,59 @@
+"""`repro bench` in its quick form: it runs end to end and its JSON carries the figures and ratios."""
+
+import json
+import math
+
+import pytest
+
+from repro import bench
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bench") / "bench.json"
+    assert bench.main(["--quick", "--workers", "2", "--robots", "2", "--json", str(path)]) == 0
+    return json.loads(path.read_text())
+
+
+def test_json_has_every_rate_and_ratio(quick_run):
+    """Every case has positive finite rates, and the ratios are the quotients of those rates."""
+    for key in ("naive", "naive_self_collision", "single", "vector_1", "vector_2"):
+        for case in bench.CASES:
+            assert math.isfinite(quick_run[key]["rates"][case]) and quick_run[key]["rates"][case] > 0
+    ratios = quick_run["ratios"]
+
+    def rate(key, case):
+        return quick_run[key]["rates"][case]
+
+    assert ratios["single_over_naive_contact"] == pytest.approx(rate("single", "contact") / rate("naive", "contact"))
+    assert ratios["vector_2_over_1_contact"] == pytest.approx(rate("vector_2", "contact") / rate("vector_1", "contact"))
+    assert ratios["shm_over_pipe_random"] == pytest.approx(rate("vector_2", "random") / rate("vector_2_pipe", "random"))
+    assert 0 < ratios["learner_share"] < 1
+    assert set(quick_run["targets"]) == {"single_over_naive_contact", "vector_2_over_1_contact", "memory_per_robot_mb"}
+    assert all(isinstance(t["met"], bool) for t in quick_run["targets"].values())
+
+
+def test_naive_baseline_is_the_as_is_model(quick_run):
+    """The naive baseline loads the raw URDF: PyBullet gives its massless links 1 kg each (208 kg, not 33 kg)."""
+    assert quick_run["naive"]["mass_kg"] > 150
+    assert quick_run["naive_self_collision"]["self_collision"] and not quick_run["naive"]["self_collision"]
+
+
+def test_memory_and_breakdown_are_plausible(quick_run):
+    """Memory per robot is the workers' peak RSS over robots; the step breakdown has every part of a step."""
+    vector = quick_run["vector_2"]
+    assert vector["memory_per_robot_mb"] == pytest.approx(sum(vector["worker_peak_rss_mb"]) / vector["robots"])
+    assert 5 < vector["memory_per_robot_mb"] < 2000
+    parts = quick_run["single"]["breakdown_ms"]
+    assert {"physics", "motor_model", "state_readout", "observation", "reward", "env_step"} <= set(parts)
+    assert parts["physics"] > 0 and parts["env_step"] > parts["physics"]
+
+
+@pytest.mark.parametrize(
+    "argv, message", [(["--seconds", "0"], "--seconds"), (["--workers", "2", "--robots", "1"], "--robots")]
+)
+def test_bad_arguments_are_refused(argv, message, capsys):
+    """Bad options exit with a usage error naming the option."""
+    with pytest.raises(SystemExit):
+        bench.main(argv)
+    assert message in capsys.readouterr().err
