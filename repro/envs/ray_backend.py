@@ -49,7 +49,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
 class RayPool:
     """One Ray actor per worker, each owning a contiguous slice of robots."""
 
-    def __init__(self, slices, env_config, reward, seed, hang_timeout=HANG_TIMEOUT, address=None, start_window=0):
+    def __init__(self, slices, env_config, reward, seed, hang_timeout=HANG_TIMEOUT, address=None):
         import ray
 
         self.ray = ray
@@ -59,8 +59,7 @@ class RayPool:
         actor = ray.remote(num_cpus=1, max_concurrency=2)(RobotGroup)
         runtime_env = {"env_vars": SINGLE_THREAD_ENV}
         self.actors = [
-            actor.options(runtime_env=runtime_env).remote(list(robots), env_config, reward, seed, None, start_window)
-            for robots in slices
+            actor.options(runtime_env=runtime_env).remote(list(robots), env_config, reward, seed) for robots in slices
         ]
         self._pids: list[int] = []
         try:
@@ -122,8 +121,8 @@ class RayPool:
         except ray.exceptions.RayActorError as error:
             self._fail(w, doing, f"died while {doing}: {error}")
 
-    def reset(self, doing: str) -> list[np.ndarray]:
-        return self._gather([a.reset.remote() for a in self.actors], doing)
+    def reset(self, window: int, doing: str) -> list[np.ndarray]:
+        return self._gather([a.reset.remote(window) for a in self.actors], doing)
 
     def step(self, actions: list[np.ndarray], window_end: bool, doing: str) -> list[tuple]:
         return self._gather([a.step.remote(x, window_end) for a, x in zip(self.actors, actions, strict=True)], doing)

@@ -98,8 +98,7 @@ class RobotGroup:
     watches it to tell a slow worker from a hung one.
     """
 
-    def __init__(self, robot_ids: Sequence[int], env_config: EnvConfig, reward: RewardSpec, seed: int, progress=None,
-                 start_window: int = 0):  # fmt: skip
+    def __init__(self, robot_ids: Sequence[int], env_config: EnvConfig, reward: RewardSpec, seed: int, progress=None):
         self.robot_ids = list(robot_ids)
         self.progress = np.zeros(2, np.int64) if progress is None else progress
         self.progress[1] = -1
@@ -110,7 +109,7 @@ class RobotGroup:
             self._finish()
         self._idle()
         self.seed = seed
-        self.window = start_window
+        self.window = 0
 
     def _start(self, robot: int) -> None:
         self.progress[1] = robot
@@ -130,8 +129,9 @@ class RobotGroup:
     def progress_snapshot(self) -> tuple[int, int]:
         return int(self.progress[0]), int(self.progress[1])
 
-    def reset(self) -> np.ndarray:
-        """Reset every robot for the current window, each seeded with `window_seed`. Returns obs (k, 505)."""
+    def reset(self, window: int) -> np.ndarray:
+        """Reset every robot to start episode window `window`, each seeded with `window_seed`. Returns obs (k, 505)."""
+        self.window = window
         obs = np.empty((len(self.envs), OBSERVATION_SIZE), np.float32)
         for k, env in enumerate(self.envs):
             self._start(self.robot_ids[k])
@@ -241,15 +241,13 @@ class _SharedArrays:
         return sum(s + (-s % 8) for s in sizes)
 
 
-def _worker_main(
-    index, conn, robot_ids, env_config, reward, seed, start_window, progress_buffer, shared_buffer
-) -> None:
+def _worker_main(index, conn, robot_ids, env_config, reward, seed, progress_buffer, shared_buffer) -> None:
     """Body of one worker process: build the robots, then serve reset/step/close commands until told to stop."""
     progress = np.frombuffer(progress_buffer, np.int64)
     progress[0] += 1  # alive: the imports are done
     shared = _SharedArrays(shared_buffer, len(robot_ids)) if shared_buffer is not None else None
     try:
-        group = RobotGroup(robot_ids, env_config, reward, seed, progress, start_window)
+        group = RobotGroup(robot_ids, env_config, reward, seed, progress)
     except BaseException:
         conn.send(("error", traceback.format_exc()))
         return
@@ -265,7 +263,7 @@ def _worker_main(
                 conn.send(("ok", None))
                 break
             if command == "reset":
-                obs = group.reset()
+                obs = group.reset(payload)
                 if shared is None:
                     conn.send(("ok", obs))
                 else:
@@ -322,7 +320,7 @@ def _exit_reason(exitcode: int | None) -> str:
 class ProcessPool:
     """Worker processes on this machine, one pipe (and optionally one shared buffer) each."""
 
-    def __init__(self, slices, env_config, reward, seed, transport="shm", hang_timeout=HANG_TIMEOUT, start_window=0):
+    def __init__(self, slices, env_config, reward, seed, transport="shm", hang_timeout=HANG_TIMEOUT):
         self.slices = slices
         self.transport = transport
         self.hang_timeout = hang_timeout
@@ -336,8 +334,7 @@ class ProcessPool:
                     shared_buffer = ctx.RawArray("b", _SharedArrays.size(len(robots))) if transport == "shm" else None
                     process = ctx.Process(
                         target=_worker_main,
-                        args=(w, child, list(robots), env_config, reward, seed, start_window, progress_buffer,
-                              shared_buffer),
+                        args=(w, child, list(robots), env_config, reward, seed, progress_buffer, shared_buffer),
                         name=f"repro-robots-{w}",
                         daemon=True,
                     )
@@ -402,9 +399,9 @@ class ProcessPool:
             self.processes[w].join(1.0)
             self._fail(w, doing, f"{_exit_reason(self.processes[w].exitcode)} before {doing}")
 
-    def reset(self, doing: str) -> list[np.ndarray]:
+    def reset(self, window: int, doing: str) -> list[np.ndarray]:
         for w in range(len(self.conns)):
-            self._send(w, ("reset", None), doing)
+            self._send(w, ("reset", window), doing)
         results = self._gather(doing)
         if self.transport == "shm":
             return [s.obs.copy() for s in self.shared]
@@ -523,11 +520,11 @@ class VectorEnv:
 
         prepare()  # build the model cache once, before the workers race for it
         if backend == "process":
-            self._pool = ProcessPool(self.slices, env_config, reward, int(seed), transport, hang_timeout, start_episode)
+            self._pool = ProcessPool(self.slices, env_config, reward, int(seed), transport, hang_timeout)
         else:
             from repro.envs.ray_backend import RayPool
 
-            self._pool = RayPool(self.slices, env_config, reward, int(seed), hang_timeout, ray_address, start_episode)
+            self._pool = RayPool(self.slices, env_config, reward, int(seed), hang_timeout, ray_address)
 
         import gymnasium as gym
 
@@ -556,7 +553,7 @@ class VectorEnv:
         """Reset every robot together and start a new episode window. Returns obs (N, 505) float32."""
         self.episode += 1
         self.window_step = 0
-        parts = self._call("reset", f"resetting for episode window {self.episode}")
+        parts = self._call("reset", self.episode, f"resetting for episode window {self.episode}")
         return np.concatenate(parts, axis=0)
 
     def step(self, actions):

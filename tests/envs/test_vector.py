@@ -35,7 +35,7 @@ def random_actions(steps, robots, seed=0):
 
 
 def single_robot_rollout(robot, actions):
-    """What robot `robot` of a vector env must see: one env, seeded seed + robot, reset when done, reseeded per window."""
+    """What robot `robot` of a vector env must see: one env seeded seed + robot, reset if done, reseeded each window."""
     env = ICubDevelopEnv(CONFIG, reward=height_reward)
     obs = [env.reset(seed=SEED + robot)[0]]
     rewards, terminated = [], []
@@ -101,6 +101,24 @@ def test_episode_windows_are_synchronized(pair):
     assert [s[2].all() for s in seen[:3]] == [False, False, True]
     assert seen[WINDOW - 1][4].all(), "the window end of robots that did not just terminate is a time-out"
     assert pair.episode == start + 2
+
+
+def test_every_window_start_is_reproducible(pair):
+    """A window's start states depend only on (seed, robot, window): a run resumed at window k replays them exactly."""
+    pair.reset()
+    k = pair.episode
+    for _ in range(WINDOW):
+        window_end_obs, *_ = pair.step(np.zeros((2, 32)))
+    with VectorEnv(2, 2, CONFIG, reward=height_reward, seed=SEED, start_episode=k + 1) as resumed:
+        np.testing.assert_array_equal(resumed.reset(), window_end_obs)
+        assert resumed.episode == k + 1
+    explicit = pair.reset()  # an explicit reset starts window k + 2 with that window's seeds
+    assert pair.episode == k + 2
+    for robot in range(2):
+        env = ICubDevelopEnv(CONFIG, reward=height_reward)
+        np.testing.assert_array_equal(explicit[robot], env.reset(seed=window_seed(SEED, robot, k + 2))[0])
+        env.close()
+    assert not np.array_equal(explicit, window_end_obs)
 
 
 def test_info_has_per_robot_arrays(pair):
