@@ -5,8 +5,8 @@ the rewards are built from "torso/limb orientation and root velocity"; the funct
 published. The design here:
 
 * A state is first reduced to a few named, physically meaningful measurements (`Posture`): where the chest faces,
-  how upright it is, pelvis and shoulder heights, how far the thighs point forward, knee separation, forward root
-  speed and which bodies touch the ground. Rewards read only these.
+  how upright it is, pelvis and shoulder heights, how far the thighs point forward and the shins up, knee
+  separation, forward root speed and which bodies touch the ground. Rewards read only these.
 * Every condition is a `tolerance()` term: 1 inside its bounds, a gaussian fall-off outside. Each margin is the
   distance from the bound to the value the condition has in the pose that precedes the skill (measured on the
   model, constants below), so an unmet condition is worth `VALUE_AT_MARGIN` = 0.1 there and rises smoothly as
@@ -44,7 +44,10 @@ VALUE_AT_MARGIN = 0.1
 # Orientation thresholds.
 PRONE_MAX_TILT = np.pi / 4  # rad; the chest faces the ground when its normal is within 45 deg of straight down
 UPRIGHT_MAX_TILT = np.pi / 6  # rad; the spine is upright when within 30 deg of vertical
+SUPINE_FACING_UP = 1.0  # chest normal . up lying on the back (the pose before rolling over)
+UPRIGHT_FACING_UP = 0.0  # chest normal . up with the spine vertical
 THIGH_FORWARD_MIN = np.sin(np.pi / 4)  # legs are "brought forward" when the thighs are >= 45 deg ahead of vertical
+SHIN_UP_MIN = np.cos(np.pi / 4)  # feet under the knees: shins within 45 deg of vertical
 
 # Heights of the root (pelvis) centre of mass and of the shoulder joints, measured on the model (see module doc).
 STAND_PELVIS_HEIGHT = 0.585  # m; standing, q = 0 (elbows at their 0.26 rad limit), soles on the ground
@@ -74,9 +77,11 @@ HANDS_KNEES_SUPPORTS = 4  # two hands and two knees
 FEET_ONLY_MARGIN = HANDS_KNEES_SUPPORTS + 1
 
 # Where the skill's passing score sits (used on the edges out of the skill and to mark it `passed` in results).
-# Each is above the skill's value in every pose that precedes it (measured in tests/rewards, largest ~0.5) and
-# at or below its value in its own pose (1.0), with room for an imperfect pose; 1 - PS is the most an achievement
-# can be worth, so a lower score also lets the next skill weigh more.
+# Each is above the skill's value in every canonical pose that precedes it (tests/rewards/test_pose_semantics.py;
+# the largest is stand in the crouch, 0.46) and well below its value in its own pose (1.0), leaving room for an
+# imperfect pose. 1 - PS is the most an achievement can be worth, so a lower score lets the next skill weigh more;
+# roll_over's is the highest because lying on the side already scores 0.67. For the motion skills, 0.6 is reached
+# in a perfect pose at about half the target speed.
 PASSING_SCORES: dict[str, float] = {
     "roll_over": 0.8,
     "kneel": 0.7,
@@ -149,6 +154,7 @@ class Posture:
     pelvis_height: np.ndarray  # root centre of mass above the ground
     shoulder_height: np.ndarray  # mean height of the two shoulder joints
     thigh_forward: np.ndarray  # mean over legs of the hip->knee direction . forward: 1 thighs forward, 0 vertical
+    shin_up: np.ndarray  # mean over legs of the ankle->knee direction . up: 1 shins vertical, 0 lying flat
     knee_separation: np.ndarray  # distance between the knee joints
     forward_speed: np.ndarray  # root velocity . forward (horizontal)
     hands_knees_contacts: np.ndarray  # how many of {left hand, right hand, left knee, right knee} touch (0..4)
@@ -192,11 +198,15 @@ def posture(state: RobotState) -> Posture:
     """Reduce a robot state to the measurements the skills are defined on."""
     position = state.body_position
     forward = forward_direction(state)
-    thigh = []
+    thigh, shin = [], []
     for side in ("l", "r"):
-        hip_to_knee = position[:, _BODY[f"{side}_lower_leg"]] - position[:, _BODY[f"{side}_hip_1"]]
-        length = np.linalg.norm(hip_to_knee, axis=1)
-        thigh.append(np.einsum("ij,ij->i", hip_to_knee, forward) / np.maximum(length, 1e-9))
+        knee = position[:, _BODY[f"{side}_lower_leg"]]  # link frames sit on their joints: hip, knee, ankle
+        hip_to_knee = knee - position[:, _BODY[f"{side}_hip_1"]]
+        ankle_to_knee = knee - position[:, _BODY[f"{side}_ankle_1"]]
+        thigh.append(
+            np.einsum("ij,ij->i", hip_to_knee, forward) / np.maximum(np.linalg.norm(hip_to_knee, axis=1), 1e-9)
+        )
+        shin.append(ankle_to_knee[:, 2] / np.maximum(np.linalg.norm(ankle_to_knee, axis=1), 1e-9))
     supports = sum(
         _any_contact(state, group).astype(int) for groups in (HAND_BODIES, KNEE_BODIES) for group in groups.values()
     )
@@ -206,6 +216,7 @@ def posture(state: RobotState) -> Posture:
         pelvis_height=state.base_position[:, 2].copy(),
         shoulder_height=(position[:, _BODY["l_shoulder_1"], 2] + position[:, _BODY["r_shoulder_1"], 2]) / 2,
         thigh_forward=(thigh[0] + thigh[1]) / 2,
+        shin_up=(shin[0] + shin[1]) / 2,
         knee_separation=np.linalg.norm(position[:, _BODY["l_lower_leg"]] - position[:, _BODY["r_lower_leg"]], axis=1),
         forward_speed=np.einsum("ij,ij->i", state.base_linear_velocity, forward),
         hands_knees_contacts=supports.astype(np.float64),
@@ -224,9 +235,10 @@ def _band(x: np.ndarray, centre: float, fraction: float, floor: float) -> np.nda
     return tolerance(x, (lower, centre * (1 + fraction)), margin=lower - floor)
 
 
-def _faces_ground(p: Posture) -> np.ndarray:
+def _faces_ground(p: Posture, margin_to: float) -> np.ndarray:
+    """The chest faces the ground; `VALUE_AT_MARGIN` where `facing_up` is `margin_to`."""
     bound = -np.cos(PRONE_MAX_TILT)
-    return tolerance(p.facing_up, (-1.0, bound), margin=1.0 - bound)  # margin reaches the supine pose (+1)
+    return tolerance(p.facing_up, (-1.0, bound), margin=margin_to - bound)
 
 
 def _upright(p: Posture) -> np.ndarray:
@@ -246,13 +258,17 @@ def _forward(p: Posture, speed: float) -> np.ndarray:
 
 def roll_over_of(p: Posture) -> np.ndarray:
     """Supine -> prone: the chest faces the ground (0.1 on the back, about 0.67 on the side or upright)."""
-    return _faces_ground(p)
+    return _faces_ground(p, margin_to=SUPINE_FACING_UP)
 
 
 def kneel_of(p: Posture) -> np.ndarray:
-    """Prone -> hands and knees: facing down, pelvis and shoulders lifted to their hands-and-knees heights."""
+    """Prone -> hands and knees: facing down, pelvis and shoulders lifted to their hands-and-knees heights.
+
+    Prone already faces down, so the facing term's margin is free; it reaches an upright chest (0.1 there), so that
+    sitting or kneeling upright with the hands or knees down does not pass as being on hands and knees.
+    """
     return _geometric_mean(
-        _faces_ground(p),
+        _faces_ground(p, margin_to=UPRIGHT_FACING_UP),
         _band(p.pelvis_height, HANDS_KNEES_PELVIS_HEIGHT, HANDS_KNEES_HEIGHT_TOLERANCE, PRONE_PELVIS_HEIGHT),
         _band(p.shoulder_height, HANDS_KNEES_SHOULDER_HEIGHT, HANDS_KNEES_HEIGHT_TOLERANCE, PRONE_SHOULDER_HEIGHT),
         tolerance(p.hands_knees_contacts, (HANDS_KNEES_SUPPORTS, HANDS_KNEES_SUPPORTS), margin=HANDS_KNEES_SUPPORTS),
@@ -260,10 +276,15 @@ def kneel_of(p: Posture) -> np.ndarray:
 
 
 def crouch_of(p: Posture) -> np.ndarray:
-    """Upright torso with the legs brought forward and close, on the feet (a squat)."""
+    """Upright torso with the legs brought forward and close, on the feet (a squat).
+
+    The shins must stand up (feet under the knees): without it, sitting with straight legs stretched forward
+    (upright torso, thighs forward and together) would pass as a crouch.
+    """
     return _geometric_mean(
         _upright(p),
         tolerance(p.thigh_forward, (THIGH_FORWARD_MIN, 1.0), margin=THIGH_FORWARD_MIN),  # 0.1 thighs vertical
+        tolerance(p.shin_up, (SHIN_UP_MIN, 1.0), margin=SHIN_UP_MIN),  # 0.1 shins flat, as on hands and knees
         tolerance(p.knee_separation, (0.0, KNEES_CLOSE_MAX), margin=HIP_WIDTH),
         _feet_only(p),
     )
@@ -296,6 +317,36 @@ SKILLS_OF_POSTURE: dict[str, Callable[[Posture], np.ndarray]] = {
 }
 
 
+def roll_over(state: RobotState) -> np.ndarray:
+    """Roll from supine to prone (`roll_over_of` of the state's posture)."""
+    return roll_over_of(posture(state))
+
+
+def kneel(state: RobotState) -> np.ndarray:
+    """From prone onto hands and knees (`kneel_of` of the state's posture)."""
+    return kneel_of(posture(state))
+
+
+def crouch(state: RobotState) -> np.ndarray:
+    """Upright torso, legs forward and close (`crouch_of` of the state's posture)."""
+    return crouch_of(posture(state))
+
+
+def crawl(state: RobotState) -> np.ndarray:
+    """Forward on hands and knees (`crawl_of` of the state's posture)."""
+    return crawl_of(posture(state))
+
+
+def stand(state: RobotState) -> np.ndarray:
+    """Up on the feet (`stand_of` of the state's posture)."""
+    return stand_of(posture(state))
+
+
+def walk(state: RobotState) -> np.ndarray:
+    """Forward on two legs (`walk_of` of the state's posture)."""
+    return walk_of(posture(state))
+
+
 class _SkillRegistry(dict):
     """A dict whose unknown keys raise a KeyError listing the valid skills."""
 
@@ -303,17 +354,8 @@ class _SkillRegistry(dict):
         raise KeyError(f"unknown skill {name!r}; valid: {', '.join(SKILL_NAMES)}")
 
 
-def _of_state(of_posture: Callable[[Posture], np.ndarray]) -> Callable[[RobotState], np.ndarray]:
-    def skill(state: RobotState) -> np.ndarray:
-        return of_posture(posture(state))
-
-    skill.__name__ = of_posture.__name__.removesuffix("_of")
-    skill.__doc__ = of_posture.__doc__
-    return skill
-
-
 SKILLS: dict[str, Callable[[RobotState], np.ndarray]] = _SkillRegistry(
-    {name: _of_state(SKILLS_OF_POSTURE[name]) for name in SKILL_NAMES}
+    roll_over=roll_over, kneel=kneel, crouch=crouch, crawl=crawl, stand=stand, walk=walk
 )
 
 

@@ -12,7 +12,9 @@ updated with this step's R_i before the total is taken, and
 The root skills (the first stage, with nothing to unlock them) are active from the first step. `A_ij` can grow
 only after R_i has passed PS_ij, and never exceeds 1 - PS_ij; it keeps the best margin by which the parent passed
 within the episode, so the child's reward stays available while the robot practises it, and a better parent
-performance makes the child worth more.
+performance makes the child worth more. As the formula is written, an edge follows its parent's raw reward whether
+or not the parent is itself unlocked yet (every skill reward is computed every step): a robot that somehow stands
+before rolling over already earns from stand -> walk.
 
 The five structures (`STRUCTURES`):
 

@@ -36,6 +36,7 @@ def _compose(a, b) -> tuple:
 FACING_X = _quat((0, 0, np.pi))  # URDF root frame yawed so the robot's front (-x_root) faces world +x
 SUPINE_FRAME = _compose(_quat((0, -np.pi / 2, 0)), FACING_X)  # back (+x_root) down, head toward -x
 PRONE_FRAME = _compose(_quat((0, np.pi / 2, 0)), FACING_X)  # back up, head toward +x
+SIDE_FRAME = _compose(_quat((np.pi / 2, 0, 0)), FACING_X)  # facing +x, rolled onto its side
 
 
 @dataclass
@@ -135,6 +136,18 @@ class Poser:
     def crouch(self) -> Pose:
         hip, knee = CROUCH_ANGLES["hip_pitch"], CROUCH_ANGLES["knee"]
         return self.place("crouch", FACING_X, self.angles(hip_pitch=hip, knee=knee, ankle_pitch=hip + knee))
+
+    def sitting(self) -> Pose:
+        """On the thighs with straight legs stretched forward, torso upright, arms forward."""
+        return self.place("sitting", FACING_X, self.angles(hip_pitch=np.pi / 2, shoulder_pitch=-1.5))
+
+    def kneeling_upright(self) -> Pose:
+        """On the knees, thighs and torso vertical, shins flat behind."""
+        return self.place("kneeling_upright", FACING_X, self.angles(knee=-np.pi / 2, ankle_pitch=0.6))
+
+    def on_the_side(self) -> Pose:
+        """Lying on its right side, placed (it would roll onto its back if let go)."""
+        return self.place("on_the_side", SIDE_FRAME, self.angles())
 
     def supine(self) -> Pose:
         return self.settle("supine", SUPINE_FRAME, self.angles(shoulder_roll=0.3))

@@ -105,6 +105,23 @@ def test_high_in_own_pose_lower_before(skill, rewards):
         assert value <= own - CLEAR_GAP, (earlier, value)
 
 
+# Poses that share some features with a skill but are not it: none may pass that skill.
+LOOK_ALIKES = {
+    "sitting": ("crouch", "kneel", "stand"),  # upright torso, thighs forward and together, but no squat
+    "kneeling_upright": ("kneel", "crouch", "stand"),  # on the knees, but no hands down and no feet under
+    "on_the_side": ("roll_over",),  # half way through rolling over
+}
+
+
+@pytest.mark.parametrize("pose_name", list(LOOK_ALIKES))
+def test_look_alike_poses_do_not_pass(pose_name, poser):
+    """Sitting, kneeling upright and lying on the side stay below the passing scores of the skills they resemble."""
+    pose = getattr(poser, pose_name)()
+    rewards = S.skill_rewards(pose.state)
+    for skill in LOOK_ALIKES[pose_name]:
+        assert rewards[skill][0] < S.PASSING_SCORES[skill], (skill, rewards[skill][0])
+
+
 def _blend(a: Posture, b: Posture, t: float) -> Posture:
     """Posture a moved a fraction t toward b (continuous fields linearly; foot contact switches half way)."""
     values = {}

@@ -77,6 +77,7 @@ HANDS_KNEES = Posture.of(
     pelvis_height=S.HANDS_KNEES_PELVIS_HEIGHT,
     shoulder_height=S.HANDS_KNEES_SHOULDER_HEIGHT,
     thigh_forward=0.0,
+    shin_up=0.0,
     knee_separation=S.HIP_WIDTH,
     forward_speed=0.0,
     hands_knees_contacts=4,
@@ -89,13 +90,16 @@ CROUCH = Posture.of(
     pelvis_height=S.CROUCH_PELVIS_HEIGHT,
     shoulder_height=0.5,
     thigh_forward=0.96,
+    shin_up=0.95,
     knee_separation=S.HIP_WIDTH,
     forward_speed=0.0,
     hands_knees_contacts=0,
     foot_contact=True,
     non_foot_contacts=0,
 )
-STANDING = replace(CROUCH, pelvis_height=np.array([S.STAND_PELVIS_HEIGHT]), thigh_forward=np.array([0.0]))
+STANDING = replace(
+    CROUCH, pelvis_height=np.array([S.STAND_PELVIS_HEIGHT]), thigh_forward=np.array([0.0]), shin_up=np.array([1.0])
+)
 HK_LOW = S.HANDS_KNEES_PELVIS_HEIGHT * (1 - S.HANDS_KNEES_HEIGHT_TOLERANCE)
 HK_HIGH = S.HANDS_KNEES_PELVIS_HEIGHT * (1 + S.HANDS_KNEES_HEIGHT_TOLERANCE)
 STAND_LOW = S.STAND_HEIGHT_FRACTION * S.STAND_PELVIS_HEIGHT
@@ -118,7 +122,8 @@ SKILL_TABLE = [
     ),
     ("kneel", HANDS_KNEES, {"hands_knees_contacts": 0}, V**0.25),
     ("kneel", HANDS_KNEES, {"hands_knees_contacts": 2}, V ** (0.25**2)),
-    ("kneel", HANDS_KNEES, {"facing_up": 1.0}, V**0.25),
+    ("kneel", HANDS_KNEES, {"facing_up": 0.0}, V**0.25),  # chest upright: kneeling up, or sitting
+    ("kneel", HANDS_KNEES, {"facing_up": 1.0}, V ** (((1 + C45) / C45) ** 2 / 4)),  # on the back
     ("crawl", HANDS_KNEES, {}, V),  # not moving
     ("crawl", HANDS_KNEES, {"forward_speed": S.CRAWL_SPEED}, 1.0),
     ("crawl", HANDS_KNEES, {"forward_speed": 3 * S.CRAWL_SPEED}, 1.0),
@@ -127,13 +132,16 @@ SKILL_TABLE = [
     ("crawl", HANDS_KNEES, {"forward_speed": S.CRAWL_SPEED, "hands_knees_contacts": 0}, V**0.25),
     ("crouch", CROUCH, {}, 1.0),
     ("crouch", CROUCH, {"spine_up": C30}, 1.0),
-    ("crouch", CROUCH, {"spine_up": 0.0}, V**0.25),  # lying
+    ("crouch", CROUCH, {"spine_up": 0.0}, V**0.2),  # lying
     ("crouch", CROUCH, {"thigh_forward": S.THIGH_FORWARD_MIN}, 1.0),
-    ("crouch", CROUCH, {"thigh_forward": 0.0}, V**0.25),  # thighs vertical
+    ("crouch", CROUCH, {"thigh_forward": 0.0}, V**0.2),  # thighs vertical
+    ("crouch", CROUCH, {"shin_up": S.SHIN_UP_MIN}, 1.0),
+    ("crouch", CROUCH, {"shin_up": 0.0}, V**0.2),  # shins flat: sitting with the legs stretched out
+    ("crouch", CROUCH, {"shin_up": 0.0, "thigh_forward": 0.0, "spine_up": 0.0}, V**0.6),
     ("crouch", CROUCH, {"knee_separation": S.KNEES_CLOSE_MAX}, 1.0),
-    ("crouch", CROUCH, {"knee_separation": S.KNEES_CLOSE_MAX + S.HIP_WIDTH}, V**0.25),
-    ("crouch", CROUCH, {"non_foot_contacts": 4, "foot_contact": False}, V**0.25),  # on hands and knees
-    ("crouch", CROUCH, {"non_foot_contacts": 0, "foot_contact": False}, V ** (0.2**2 / 4)),  # airborne
+    ("crouch", CROUCH, {"knee_separation": S.KNEES_CLOSE_MAX + S.HIP_WIDTH}, V**0.2),
+    ("crouch", CROUCH, {"non_foot_contacts": 4, "foot_contact": False}, V**0.2),  # on hands and knees
+    ("crouch", CROUCH, {"non_foot_contacts": 0, "foot_contact": False}, V ** (0.2**2 / 5)),  # airborne
     ("stand", STANDING, {}, 1.0),
     ("stand", STANDING, {"pelvis_height": STAND_LOW}, 1.0),
     ("stand", STANDING, {"pelvis_height": 1.0}, 1.0),
@@ -163,6 +171,7 @@ def random_postures(n: int, seed: int = 0) -> Posture:
         pelvis_height=rng.uniform(0, 1, n),
         shoulder_height=rng.uniform(0, 1.2, n),
         thigh_forward=rng.uniform(-1, 1, n),
+        shin_up=rng.uniform(-1, 1, n),
         knee_separation=rng.uniform(0, 0.5, n),
         forward_speed=rng.uniform(-1, 1, n),
         hands_knees_contacts=rng.integers(0, 5, n).astype(float),
