@@ -7,10 +7,13 @@ published. The design here:
 * A state is first reduced to a few named, physically meaningful measurements (`Posture`): where the chest faces,
   how upright it is, pelvis and shoulder heights, how far the thighs point forward and the shins up, knee
   separation, forward root speed and which bodies touch the ground. Rewards read only these.
-* Every condition is a `tolerance()` term: 1 inside its bounds, a gaussian fall-off outside. Each margin is the
-  distance from the bound to the value the condition has in the pose that precedes the skill (measured on the
-  model, constants below), so an unmet condition is worth `VALUE_AT_MARGIN` = 0.1 there and rises smoothly as
-  the robot moves toward the skill: no reward is flat zero where the robot is before it learns the skill.
+* Every condition is a `tolerance()` term: 1 inside its bounds, a gaussian fall-off outside. Each margin reaches
+  a named reference value, mostly the condition's value in the pose that precedes the skill (supine for facing
+  down, the prone heights for kneeling, the crouch height for standing, zero speed for the motions, vertical
+  thighs and flat shins as on hands and knees; measured on the model, constants below), otherwise the nearest
+  pose that lacks it (a horizontal spine for uprightness, an upright chest for kneel's facing down). An unmet
+  condition is worth `VALUE_AT_MARGIN` = 0.1 there and rises smoothly toward the skill: no reward is flat zero
+  where the robot is before it learns the skill.
 * A pose skill is the geometric mean of its conditions (all must hold: any zero gives zero; but a pose that
   misses two conditions still moves when either improves). A motion skill is its pose skill times a speed term:
   crawl = hands-and-knees pose x forward speed, walk = standing x forward speed, so standing still is worth 0.1
@@ -29,12 +32,13 @@ Heights were measured by putting the model in canonical poses with `Simulation.s
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-from repro.envs.state import BODY_NAMES, RobotState, body_axis
+from repro.envs.state import BODY_NAMES, RobotState
 
 SKILL_NAMES = ("roll_over", "kneel", "crouch", "crawl", "stand", "walk")
 
@@ -91,7 +95,6 @@ PASSING_SCORES: dict[str, float] = {
     "walk": 0.6,
 }
 
-_UP = np.array([0.0, 0.0, 1.0])
 _BODY = {name: i for i, name in enumerate(BODY_NAMES)}
 _FOOT_MASK = np.isin(np.array(BODY_NAMES), FOOT_BODIES)
 
@@ -131,18 +134,23 @@ def tolerance(
     if not 0 < value_at_margin < 1:
         raise ValueError(f"value_at_margin must be in (0, 1), got {value_at_margin}")
     x = np.asarray(x, dtype=np.float64)
-    inside = (lower <= x) & (x <= upper)
-    if margin == 0:
-        return np.where(inside, 1.0, 0.0)
-    distance = np.where(x < lower, lower - x, x - upper) / margin
-    distance = np.where(inside, 0.0, distance)
-    if sigmoid == "gaussian":
-        value = np.exp(np.log(value_at_margin) * distance**2)
-    elif sigmoid == "long_tail":
-        value = 1.0 / (1.0 + (1.0 / value_at_margin - 1.0) * distance**2)
+    # Distance outside the bounds, 0 inside; np.maximum keeps NaN. An infinite bound is skipped (inf - inf is NaN).
+    if lower > -np.inf and upper < np.inf:
+        outside = np.maximum(np.maximum(lower - x, x - upper), 0.0)
+    elif lower > -np.inf:
+        outside = np.maximum(lower - x, 0.0)
+    elif upper < np.inf:
+        outside = np.maximum(x - upper, 0.0)
     else:
-        value = np.clip(1.0 - (1.0 - value_at_margin) * distance, 0.0, 1.0)
-    return np.where(inside, 1.0, value)
+        outside = np.where(np.isnan(x), np.nan, 0.0)
+    if margin == 0:
+        return np.where(outside > 0, 0.0, np.where(np.isnan(outside), np.nan, 1.0))
+    distance = outside / margin
+    if sigmoid == "gaussian":
+        return np.exp(math.log(value_at_margin) * (distance * distance))
+    if sigmoid == "long_tail":
+        return 1.0 / (1.0 + (1.0 / value_at_margin - 1.0) * (distance * distance))
+    return np.clip(1.0 - (1.0 - value_at_margin) * distance, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -175,6 +183,14 @@ class Posture:
         return Posture(**{f.name: a.copy() for f, a in zip(fields(Posture), arrays, strict=True)})
 
 
+def chest_axes(state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+    """World directions (N, 3) of the chest's +y (spine) and +z (front) axes, from its quaternion (x, y, z, w)."""
+    x, y, z, w = np.moveaxis(state.body_orientation[:, _BODY["chest"]], -1, 0)
+    spine = np.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
+    front = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+    return spine, front
+
+
 def forward_direction(state: RobotState) -> np.ndarray:
     """Unit horizontal direction (N, 3) the robot's front faces; the head direction for a robot lying down.
 
@@ -182,8 +198,11 @@ def forward_direction(state: RobotState) -> np.ndarray:
     is the chest normal, face down or on the back it is the head direction. Zero where undefined (the two cancel,
     a robot reclined about 52 deg from vertical).
     """
-    front = body_axis(state, "chest", 2)
-    spine = body_axis(state, "chest", 1)
+    spine, front = chest_axes(state)
+    return _forward_of_axes(spine, front)
+
+
+def _forward_of_axes(spine: np.ndarray, front: np.ndarray) -> np.ndarray:
     direction = front + np.abs(front[:, 2:3]) * spine
     direction[:, 2] = 0.0
     norm = np.linalg.norm(direction, axis=1, keepdims=True)
@@ -194,30 +213,33 @@ def _any_contact(state: RobotState, bodies: tuple[str, ...]) -> np.ndarray:
     return state.body_contact[:, [_BODY[b] for b in bodies]].any(axis=1)
 
 
+def _length(vectors: np.ndarray) -> np.ndarray:
+    return np.maximum(np.sqrt(np.einsum("ij,ij->i", vectors, vectors)), 1e-9)
+
+
 def posture(state: RobotState) -> Posture:
     """Reduce a robot state to the measurements the skills are defined on."""
     position = state.body_position
-    forward = forward_direction(state)
+    spine, front = chest_axes(state)
+    forward = _forward_of_axes(spine, front)
     thigh, shin = [], []
     for side in ("l", "r"):
         knee = position[:, _BODY[f"{side}_lower_leg"]]  # link frames sit on their joints: hip, knee, ankle
         hip_to_knee = knee - position[:, _BODY[f"{side}_hip_1"]]
         ankle_to_knee = knee - position[:, _BODY[f"{side}_ankle_1"]]
-        thigh.append(
-            np.einsum("ij,ij->i", hip_to_knee, forward) / np.maximum(np.linalg.norm(hip_to_knee, axis=1), 1e-9)
-        )
-        shin.append(ankle_to_knee[:, 2] / np.maximum(np.linalg.norm(ankle_to_knee, axis=1), 1e-9))
+        thigh.append(np.einsum("ij,ij->i", hip_to_knee, forward) / _length(hip_to_knee))
+        shin.append(ankle_to_knee[:, 2] / _length(ankle_to_knee))
     supports = sum(
         _any_contact(state, group).astype(int) for groups in (HAND_BODIES, KNEE_BODIES) for group in groups.values()
     )
     return Posture(
-        facing_up=body_axis(state, "chest", 2) @ _UP,
-        spine_up=body_axis(state, "chest", 1) @ _UP,
+        facing_up=front[:, 2].copy(),
+        spine_up=spine[:, 2].copy(),
         pelvis_height=state.base_position[:, 2].copy(),
         shoulder_height=(position[:, _BODY["l_shoulder_1"], 2] + position[:, _BODY["r_shoulder_1"], 2]) / 2,
         thigh_forward=(thigh[0] + thigh[1]) / 2,
         shin_up=(shin[0] + shin[1]) / 2,
-        knee_separation=np.linalg.norm(position[:, _BODY["l_lower_leg"]] - position[:, _BODY["r_lower_leg"]], axis=1),
+        knee_separation=_length(position[:, _BODY["l_lower_leg"]] - position[:, _BODY["r_lower_leg"]]),
         forward_speed=np.einsum("ij,ij->i", state.base_linear_velocity, forward),
         hands_knees_contacts=supports.astype(np.float64),
         foot_contact=state.body_contact[:, _FOOT_MASK].any(axis=1),
@@ -226,7 +248,10 @@ def posture(state: RobotState) -> Posture:
 
 
 def _geometric_mean(*terms: np.ndarray) -> np.ndarray:
-    return np.prod(np.stack(terms), axis=0) ** (1.0 / len(terms))
+    product = terms[0]
+    for term in terms[1:]:
+        product = product * term
+    return product ** (1.0 / len(terms))
 
 
 def _band(x: np.ndarray, centre: float, fraction: float, floor: float) -> np.ndarray:
@@ -290,9 +315,12 @@ def crouch_of(p: Posture) -> np.ndarray:
     )
 
 
-def crawl_of(p: Posture) -> np.ndarray:
-    """Forward on arms and legs: the hands-and-knees pose, moving forward at `CRAWL_SPEED` or faster."""
-    return kneel_of(p) * _forward(p, CRAWL_SPEED)
+def crawl_of(p: Posture, kneel: np.ndarray | None = None) -> np.ndarray:
+    """Forward on arms and legs: the hands-and-knees pose, moving forward at `CRAWL_SPEED` or faster.
+
+    `kneel` may pass `kneel_of(p)` if it is already computed.
+    """
+    return (kneel_of(p) if kneel is None else kneel) * _forward(p, CRAWL_SPEED)
 
 
 def stand_of(p: Posture) -> np.ndarray:
@@ -302,9 +330,12 @@ def stand_of(p: Posture) -> np.ndarray:
     return _geometric_mean(height, _upright(p), _feet_only(p))
 
 
-def walk_of(p: Posture) -> np.ndarray:
-    """Forward on two legs: standing, moving forward at `WALK_SPEED` or faster."""
-    return stand_of(p) * _forward(p, WALK_SPEED)
+def walk_of(p: Posture, stand: np.ndarray | None = None) -> np.ndarray:
+    """Forward on two legs: standing, moving forward at `WALK_SPEED` or faster.
+
+    `stand` may pass `stand_of(p)` if it is already computed.
+    """
+    return (stand_of(p) if stand is None else stand) * _forward(p, WALK_SPEED)
 
 
 SKILLS_OF_POSTURE: dict[str, Callable[[Posture], np.ndarray]] = {
@@ -367,8 +398,16 @@ def check_skill(name: str) -> str:
 
 
 def skill_rewards_of(p: Posture) -> dict[str, np.ndarray]:
-    """All six skill rewards of a posture, in `SKILL_NAMES` order."""
-    return {name: SKILLS_OF_POSTURE[name](p) for name in SKILL_NAMES}
+    """All six skill rewards of a posture, in `SKILL_NAMES` order (crawl and walk reuse kneel and stand)."""
+    kneel, stand = kneel_of(p), stand_of(p)
+    return {
+        "roll_over": roll_over_of(p),
+        "kneel": kneel,
+        "crouch": crouch_of(p),
+        "crawl": crawl_of(p, kneel),
+        "stand": stand,
+        "walk": walk_of(p, stand),
+    }
 
 
 def skill_rewards(state: RobotState) -> dict[str, np.ndarray]:

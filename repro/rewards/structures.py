@@ -244,8 +244,11 @@ class RewardEvaluator:
         missing = set(self.structure.skills) - set(rewards)
         if missing:
             raise ValueError(f"skill rewards missing for {sorted(missing)}")
-        n = len(np.atleast_1d(rewards[self.structure.skills[0]]))
-        rewards = {k: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)).copy() for k, v in rewards.items()}
+        rewards = {skill: np.array(value, dtype=np.float64, ndmin=1) for skill, value in rewards.items()}
+        n = rewards[self.structure.skills[0]].shape[0]
+        shapes = {skill: value.shape for skill, value in rewards.items() if value.shape != (n,)}
+        if shapes:
+            raise ValueError(f"skill rewards must all have shape ({n},); got {shapes}")
         edges = self.structure.edges
         if self._achievement is None:
             self._achievement = np.zeros((len(edges), n))

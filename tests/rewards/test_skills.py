@@ -7,7 +7,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from repro.envs.state import RobotState
+from repro.envs.state import RobotState, body_axis
 from repro.rewards import skills as S
 from repro.rewards.skills import Posture, tolerance
 
@@ -34,6 +34,9 @@ TOLERANCE_TABLE = [
     (1.0 + 1e-9, (0.0, 1.0), 0.0, "gaussian", 0.1, 0.0),
     (1e9, (0.0, np.inf), 1.0, "gaussian", 0.1, 1.0),
     (-1e9, (-np.inf, 0.0), 1.0, "gaussian", 0.1, 1.0),
+    (np.inf, (0.0, np.inf), 1.0, "gaussian", 0.1, 1.0),
+    (np.inf, (0.0, 1.0), 1.0, "gaussian", 0.1, 0.0),
+    (-np.inf, (-np.inf, np.inf), 0.0, "gaussian", 0.1, 1.0),
 ]
 
 
@@ -41,6 +44,13 @@ TOLERANCE_TABLE = [
 def test_tolerance_table(x, bounds, margin, sigmoid, value, expected):
     """tolerance() is 1 inside the bounds, value_at_margin one margin outside, and follows its sigmoid's shape."""
     assert tolerance(x, bounds, margin, sigmoid, value) == pytest.approx(expected, abs=1e-12)
+
+
+def test_tolerance_propagates_nan():
+    """A NaN input gives NaN (a broken state is not silently rewarded), with or without a margin."""
+    for margin in (0.0, 1.0):
+        assert np.isnan(tolerance(np.nan, (0.0, 1.0), margin))
+        assert np.isnan(tolerance(np.nan, (0.0, np.inf), margin))
 
 
 def test_tolerance_keeps_shape_and_range():
@@ -202,6 +212,16 @@ def test_vectorized_equals_single_robots(random_state):
     posture = S.posture(stacked)
     for f in fields(Posture):
         assert getattr(posture, f.name).shape == (7,)
+
+
+def test_chest_axes_match_state_body_axis(random_state):
+    """The chest axes computed from the quaternion equal repro.envs.state.body_axis for the chest's y and z."""
+    state = random_state(50)
+    spine, front = S.chest_axes(state)
+    np.testing.assert_allclose(spine, body_axis(state, "chest", 1), atol=1e-12)
+    np.testing.assert_allclose(front, body_axis(state, "chest", 2), atol=1e-12)
+    forward = S.forward_direction(state)
+    assert np.all(forward[:, 2] == 0) and np.allclose(np.linalg.norm(forward, axis=1), 1.0)
 
 
 def test_skills_registry_and_names(random_state):

@@ -272,3 +272,10 @@ def test_evaluator_vectorizes_over_robots(random_state):
             assert total[i] == alone_total[0]
             for edge, value in info["achievements"].items():
                 assert value[i] == alone_info["achievements"][edge][0]
+
+
+def test_evaluator_inputs_must_share_one_shape():
+    """Skill rewards of different lengths are refused with the shapes named."""
+    rewards = {skill: np.zeros(3) for skill in S.SKILL_NAMES} | {"walk": np.zeros(2)}
+    with pytest.raises(ValueError, match=r"must all have shape \(3,\); got \{'walk': \(2,\)\}"):
+        make_reward("graph").evaluate(rewards)
