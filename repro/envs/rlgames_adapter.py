@@ -8,6 +8,7 @@ Importing this module registers both. rl_games builds the env from `params.confi
         "reward": "graph",           # reward structure name (or a picklable callable of the robot state)
         "seed": 0,                   # robot i is seeded with seed + i (rl_games fills it from params.seed)
         "backend": "process",        # or "ray"; "ray_address" joins a cluster
+        "start_episode": 0,          # first episode window (a resumed run restarts at its checkpoint's)
         "episode_steps": 3000,       # any EnvConfig field may also be given at the top level
     }
 
