@@ -15,9 +15,10 @@ from repro.envs import joints as joint_table
 from repro.envs.model import prepare
 from repro.envs.state import BODY_NAMES, RobotState
 
-# The root_link frame of this model: +x to the robot's left, +y up the spine, +z to its front (measured from the
-# hip and neck positions at q = 0; `test_root_frame_axes`). So the identity orientation lies the robot on its back.
+# PyBullet's base frame is the root link's inertial frame, which in this model has +x to the robot's left, +y up the
+# spine, +z to its front, each within ~18 deg (`test_root_frame_axes`): the identity orientation lies it on its back.
 SUPINE_ORIENTATION = (0.0, 0.0, 0.0, 1.0)
+START_CLEARANCE = 0.005  # m between the lowest collision shape and the ground when the start pose is placed
 
 
 @contextlib.contextmanager
@@ -134,9 +135,11 @@ class Simulation:
         for j, q, v in zip(self.joint_ids, joint_position, qd, strict=True):
             p.resetJointState(self.robot, j, float(q), float(v), physicsClientId=c)
 
-    def lowest_point(self) -> float:
+    def ground_clearance(self) -> float:
+        """Distance (m) between the robot's collision shapes and the ground plane (negative if penetrating)."""
         c = self.client
-        return min(p.getAABB(self.robot, i, physicsClientId=c)[0][2] for i in [-1, *self.link_ids])
+        points = p.getClosestPoints(self.robot, self.plane, distance=2.0, physicsClientId=c)
+        return min(cp[8] for cp in points) if points else 2.0
 
     def self_penetrating(self) -> bool:
         c = self.client
@@ -154,7 +157,7 @@ class Simulation:
             self.set_pose([0, 0, 1], orientation, q)
             if not self.config.self_collision or not self.self_penetrating():
                 break
-        self.set_pose([0, 0, 1 - self.lowest_point() + 0.005], orientation, q)
+        self.set_pose([0, 0, 1 - self.ground_clearance() + START_CLEARANCE], orientation, q)
         zero = np.zeros(len(self.joint_ids))
         for _ in range(self.config.settle_steps):
             self.step(zero)

@@ -18,8 +18,8 @@ BODY_NAMES: tuple[str, ...] = (
     "l_shoulder_1", "l_shoulder_2", "l_shoulder_3", "l_elbow_1", "l_forearm", "l_wrist_1", "l_hand",
     "r_shoulder_1", "r_shoulder_2", "r_shoulder_3", "r_elbow_1", "r_forearm", "r_wrist_1", "r_hand",
 )  # fmt: skip
-# Axes of the root_link frame (measured at q = 0 from the hip and neck positions): +x left, +y up, +z front.
-# With the identity orientation the robot lies on its back (supine).
+# Axes of the base frame (PyBullet: the root link's inertial frame), measured at q = 0 from the hip and neck
+# positions: +x left, +y up, +z front, each within ~18 deg. The identity orientation lies the robot on its back.
 ROOT_LEFT_AXIS, ROOT_UP_AXIS, ROOT_FRONT_AXIS = 0, 1, 2
 BODY_INDEX = {name: i for i, name in enumerate(BODY_NAMES)}
 JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}

@@ -1,0 +1,96 @@
+"""Presets, the experiment registry and the resolved rl_games config (no training here)."""
+
+import dataclasses
+import subprocess
+import sys
+
+import pytest
+
+from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_preset
+from repro.experiments.registry import EXPERIMENTS, Experiment, Registry
+from repro.experiments.training import RunSpec, rl_games_params
+
+TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp"]
+DEPLOYMENT = ["deploy-no-cpg", "deploy-no-clamp"]
+
+
+def test_paper_preset_resolves_to_the_papers_numbers(tmp_path):
+    """The paper preset's rl_games config carries the paper's network and hyperparameters, on the CPU."""
+    params = rl_games_params(RunSpec(EXPERIMENTS["full"], PAPER, seed=3, results_dir=tmp_path))
+    config = params["config"]
+    assert params["algo"]["name"] == "a2c_continuous"
+    assert params["network"]["mlp"]["units"] == [800, 400, 200, 100]
+    assert params["network"]["mlp"]["activation"] == "elu"
+    assert config["minibatch_size"] == 65536
+    assert config["learning_rate"] == 5e-3
+    assert config["gamma"] == 0.99
+    assert config["horizon_length"] == 32
+    assert config["env_config"]["env_config"].episode_steps == 3000
+    assert config["num_actors"] % 2048 == 0 and config["num_actors"] * 32 % 65536 == 0
+    assert config["max_epochs"] >= 5000 and config["max_epochs"] * 32 * config["num_actors"] > 1.9e9  # ~2e9 steps
+    assert (config["device"], config["device_name"], config["torch_compile"]) == ("cpu", "cpu", False)
+    assert params["seed"] == config["env_config"]["seed"] == 3  # one seed feeds rl_games and the robots
+
+
+def test_smaller_presets_change_only_what_must_change():
+    """cpu changes robots, minibatch and episodes; smoke also shortens episodes, epochs and settling."""
+
+    def changed(preset):
+        return {f.name for f in dataclasses.fields(Preset) if getattr(preset, f.name) != getattr(PAPER, f.name)}
+
+    assert changed(CPU) == {"name", "num_robots", "minibatch_size", "episodes"}
+    assert changed(SMOKE) <= {"name", "num_robots", "minibatch_size", "episodes", "episode_steps", "horizon_length",
+                              "eval_episodes", "num_workers", "settle_steps"}  # fmt: skip
+    assert SMOKE.aligned and not PAPER.aligned  # 3000 / 32 is not whole: paper-scale resume restarts the episode
+
+
+def test_preset_refuses_a_minibatch_that_does_not_divide_the_batch():
+    """rl_games needs horizon x robots to be a multiple of the minibatch; a preset that breaks it is refused."""
+    with pytest.raises(ValueError, match="multiple of minibatch_size"):
+        dataclasses.replace(CPU, num_robots=33)
+    assert CPU.with_overrides(num_robots=8).minibatch_size == 256
+
+
+def test_unknown_preset_lists_the_valid_ones():
+    """An unknown preset name raises with the valid names."""
+    with pytest.raises(KeyError, match="cpu"):
+        get_preset("gpu")
+    assert set(PRESETS) == {"paper", "cpu", "smoke"}
+
+
+def test_registry_holds_every_experiment_of_the_paper():
+    """Training and deployment experiments are registered by the names the issues use, tagged."""
+    assert [e.name for e in EXPERIMENTS.training] == TRAINING
+    assert [e.name for e in EXPERIMENTS.deployment] == DEPLOYMENT
+    assert all(e.evaluates == "full" for e in EXPERIMENTS.deployment)
+    assert [e.name for e in EXPERIMENTS.tagged("reward-structure")] == ["single", "sum", "linear", "tree"]
+
+
+def test_registry_refuses_duplicates_and_names_valid_experiments():
+    """A duplicate name is refused; an unknown name raises with the list of valid names."""
+    registry = Registry()
+    registry.add(Experiment("a", "first", ()))
+    with pytest.raises(ValueError, match="duplicate"):
+        registry.add(Experiment("a", "again", ()))
+    with pytest.raises(KeyError, match="full, single"):
+        EXPERIMENTS.get_experiment("walk-faster")
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "repro.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_cli_list_prints_every_experiment():
+    """`repro list` prints one line per experiment and the presets."""
+    out = run_cli("list")
+    assert out.returncode == 0
+    for name in TRAINING + DEPLOYMENT + list(PRESETS):
+        assert name in out.stdout
+
+
+@pytest.mark.parametrize("args", [("run", "walk-faster"), ("run", "full", "--preset", "gpu")])
+def test_cli_unknown_name_exits_2_with_the_valid_names(args):
+    """An unknown experiment or preset exits with status 2 and lists the valid choices."""
+    out = run_cli(*args)
+    assert out.returncode == 2
+    assert "invalid choice" in out.stderr and ("deploy-no-clamp" in out.stderr or "smoke" in out.stderr)
