@@ -56,10 +56,13 @@ def bench_env_config():
     return EnvConfig(episode_steps=BENCH_EPISODE_STEPS, clamp=False, stagnation_steps=None)
 
 
-def _timed(step: Callable[[np.ndarray], None], actions: Callable[[], np.ndarray], seconds: float) -> float:
-    """Control steps per second of `step(actions())`, stepping for at least `seconds`."""
+def _timed(step: Callable[[np.ndarray], None], actions: Callable[[], np.ndarray], seconds: float,
+           on_start: Callable[[], None] | None = None) -> float:  # fmt: skip
+    """Control steps per second of `step(actions())`, stepping for at least `seconds` (`on_start` marks t = 0)."""
     for _ in range(WARMUP_STEPS):
         step(actions())
+    if on_start is not None:
+        on_start()
     count, start = 0, time.perf_counter()
     while True:
         step(actions())
@@ -236,20 +239,39 @@ def peak_rss_mb(pid: int) -> float:
     raise RuntimeError(f"no VmHWM for pid {pid}")
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time a process has used, s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def measure_vector(workers: int, robots: int, seconds: float, transport: str = "shm", cases=CASES, seed: int = 0):
-    """(c): total robot-steps per second of the vector env, and its workers' peak memory."""
+    """(c): total robot-steps per second of the vector env, its workers' CPU use and peak memory.
+
+    `worker_cpu_utilization` is each worker's CPU time over the timed wall time, averaged: 1.0 means every worker
+    ran the whole time; less means it waited (for the others, the parent, or cores taken by other work).
+    """
     from repro.envs.vector import VectorEnv
 
     reward = "graph" if make_reward("graph") is not None else _zero_reward
     rng = np.random.default_rng(seed)
     with VectorEnv(robots, workers, bench_env_config(), reward=reward, seed=seed, transport=transport) as env:
         env.reset()
-        rates = {}
+        pids = env.worker_pids
+        rates, utilization = {}, {}
         for case in cases:
-            rates[case] = robots * _timed(env.step, _case_actions(case, (robots, 32), rng), seconds)
-        peaks = [peak_rss_mb(pid) for pid in env.worker_pids]
+            mark: dict[str, Any] = {}
+
+            def start(mark=mark):
+                mark.update(wall=time.perf_counter(), cpu=sum(cpu_seconds(pid) for pid in pids))
+
+            rates[case] = robots * _timed(env.step, _case_actions(case, (robots, 32), rng), seconds, start)
+            wall = time.perf_counter() - mark["wall"]
+            utilization[case] = (sum(cpu_seconds(pid) for pid in pids) - mark["cpu"]) / (wall * workers)
+        peaks = [peak_rss_mb(pid) for pid in pids]
     return {"rates": rates, "workers": workers, "robots": robots, "transport": transport,
-            "worker_peak_rss_mb": peaks, "memory_per_robot_mb": sum(peaks) / robots}  # fmt: skip
+            "worker_cpu_utilization": utilization, "worker_peak_rss_mb": peaks,
+            "memory_per_robot_mb": sum(peaks) / robots}  # fmt: skip
 
 
 class _EpochTimer:
@@ -407,13 +429,15 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         cells = [f"{rates[c]:22.0f}" if c in rates else f"{'-':>22s}" for c in ("contact",)]
         cells += [f"{rates['random']:15.0f}" if "random" in rates else f"{'-':>15s}"]
         lines.append(f"{label:50s} {cells[0]} {cells[1]}")
-    r = results["ratios"]
+    r, many = results["ratios"], f"vector_{workers}"
     lines += [
         "",
         f"(b)/(a) contact {r['single_over_naive_contact']:.2f}x (target >= {TARGET_SINGLE_OVER_NAIVE}), random "
         f"{r['single_over_naive_random']:.2f}x; (b)/(a') contact {r['single_over_naive_self_collision_contact']:.2f}x",
         f"(c) {workers} workers / 1 worker: contact {r[f'vector_{workers}_over_1_contact']:.2f}x, random "
         f"{r[f'vector_{workers}_over_1_random']:.2f}x (target >= {TARGET_WORKER_SCALING} for 2 workers)",
+        "worker CPU utilization (contact): "
+        + ", ".join(f"{k} {results[k]['worker_cpu_utilization']['contact']:.0%}" for k in ("vector_1", many)),
         f"shared memory / pipes: {r['shm_over_pipe_random']:.3f}x",
         f"peak memory per robot: {r['memory_per_robot_mb']:.1f} MB (target < {TARGET_MEMORY_PER_ROBOT:.0f} MB)"
         + _memory_model(results),

@@ -40,10 +40,12 @@ def test_naive_baseline_is_the_as_is_model(quick_run):
 
 
 def test_memory_and_breakdown_are_plausible(quick_run):
-    """Memory per robot is the workers' peak RSS over robots; the step breakdown has every part of a step."""
+    """Memory per robot is the workers' peak RSS over robots; CPU use is a fraction; the breakdown has every part."""
     vector = quick_run["vector_2"]
     assert vector["memory_per_robot_mb"] == pytest.approx(sum(vector["worker_peak_rss_mb"]) / vector["robots"])
     assert 5 < vector["memory_per_robot_mb"] < 2000
+    for key in ("vector_1", "vector_2"):
+        assert all(0 < u < 1.1 for u in quick_run[key]["worker_cpu_utilization"].values())
     parts = quick_run["single"]["breakdown_ms"]
     assert {"physics", "motor_model", "state_readout", "observation", "reward", "env_step"} <= set(parts)
     assert parts["physics"] > 0 and parts["env_step"] > parts["physics"]
