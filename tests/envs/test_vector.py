@@ -131,6 +131,19 @@ def test_info_has_per_robot_arrays(pair):
     assert info["physics_blowup"].shape == (2,) and not info["physics_blowup"].any()
 
 
+def test_graph_reward_reports_every_skill_per_robot():
+    """With the paper's graph reward by name, every skill's reward and every edge's achievement come back per robot."""
+    from repro.rewards.skills import SKILL_NAMES
+
+    with VectorEnv(2, 2, CONFIG, reward="graph", seed=SEED) as env:
+        env.reset()
+        _, reward, _, _, info = env.step(np.zeros((2, 32)))
+    assert list(info["skill_rewards"]) == list(SKILL_NAMES)
+    assert all(v.shape == (2,) and np.all((v >= 0) & (v <= 1)) for v in info["skill_rewards"].values())
+    assert info["achievements"] and all(v.shape == (2,) for v in info["achievements"].values())
+    assert reward.shape == (2,) and np.all(np.isfinite(reward))
+
+
 @pytest.mark.parametrize(
     "actions, problem",
     [(np.zeros((3, 32)), "shape"), (np.zeros((2, 31)), "shape"), (np.full((2, 32), np.nan), "NaN")],
