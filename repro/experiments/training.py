@@ -305,6 +305,7 @@ def train(spec: RunSpec, resume: bool = False, progress: bool = True) -> dict[st
     runner = Runner(algo_observer=observer)
     runner.load({"params": params})
     start = time.perf_counter()
+    seed_everything(spec.seed)  # the network's initial weights: whatever ran before in this process
     try:
         if not recorder.done:
             runner.run({"train": True, "play": False, "checkpoint": str(checkpoint) if checkpoint else None,
