@@ -26,7 +26,16 @@ def _preset(args) -> Preset:
 def _spec(args, name: str):
     from repro.experiments.training import RunSpec
 
-    return RunSpec(EXPERIMENTS[name], _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
+    experiment = EXPERIMENTS[name]
+    if getattr(args, "reward_graph", None):
+        from repro.rewards.structures import load_structure
+
+        if experiment.is_deployment:
+            raise ValueError(f"--reward-graph trains a new policy; {name!r} deploys the trained full policy")
+        structure = load_structure(args.reward_graph)
+        experiment = dataclasses.replace(experiment, name=f"{name}-{structure.name}", reward=structure,
+                                         summary=f"{experiment.summary}; reward graph {args.reward_graph}")  # fmt: skip
+    return RunSpec(experiment, _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
 
 
 def run_one(args, name: str) -> dict:
@@ -115,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="train (or deploy-test) one experiment by name")
     run.add_argument("name", choices=list(EXPERIMENTS), metavar="NAME", help=f"one of: {', '.join(EXPERIMENTS)}")
     run.add_argument("--resume", action="store_true", help="continue an unfinished run from its last checkpoint")
+    run.add_argument("--reward-graph", metavar="JSON", help="train with your own reward structure (see README)")
     training_options(run)
     run.set_defaults(func=cmd_run)
 

@@ -64,14 +64,16 @@ def available_cores() -> int:
 
 
 def build_reward(reward: RewardSpec):
-    """A fresh reward evaluator for one robot: `make_reward(name)` for a name, a deep copy of a callable."""
-    if isinstance(reward, str):
-        from repro.rewards.structures import make_reward
+    """A fresh reward evaluator for one robot: `make_reward` of a name or structure, a deep copy of a callable."""
+    from repro.rewards.structures import RewardStructure, make_reward
 
+    if isinstance(reward, str | RewardStructure):
         return make_reward(reward)
     if callable(reward):
         return copy.deepcopy(reward)  # each robot keeps its own achievement state
-    raise TypeError(f"reward must be a reward structure name or a callable of the robot state, got {reward!r}")
+    raise TypeError(
+        f"reward must be a reward structure name, a RewardStructure or a callable of the robot state, got {reward!r}"
+    )
 
 
 def window_seed(seed: int, robot: int, window: int) -> int:
@@ -501,10 +503,7 @@ class VectorEnv:
             raise TypeError(f"seed must be an integer, got {seed!r}")
         if not hang_timeout > 0:
             raise ValueError(f"hang_timeout must be a positive number of seconds, got {hang_timeout!r}")
-        if isinstance(reward, str):
-            build_reward(reward)  # an unknown name fails here, with the valid ones, not in every worker
-        elif not callable(reward):
-            raise TypeError(f"reward must be a reward structure name or a callable of the robot state, got {reward!r}")
+        build_reward(reward)  # an unknown name or a bad value fails here, with the valid ones, not in every worker
 
         self.num_robots = num_robots
         self.num_workers = num_workers

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from repro.rewards.structures import RewardStructure
 
 
 @dataclass(frozen=True)
@@ -16,7 +20,7 @@ class Experiment:
     name: str
     summary: str  # one line: what it changes
     tags: tuple[str, ...]
-    reward: str = "graph"  # a reward structure name from repro.rewards.structures
+    reward: str | RewardStructure = "graph"  # a structure name from repro.rewards.structures, or a structure
     ego_centric: bool = True
     cpg: bool = True
     clamp: bool = True

@@ -426,8 +426,7 @@ def main(
         log(f"drawing preset {chosen!r}; not drawn: runs at preset(s) {others} (pass preset= to draw those)")
     results = everything.select(preset=chosen)
     known = set(TRAINING_EXPERIMENTS) | set(DEPLOYMENT_EXPERIMENTS)
-    for name in sorted(set(results.experiments) - known):
-        log(f"not drawn: unknown experiment {name!r} (known: {sorted(known)})")
+    own = sorted(set(results.experiments) - known)  # a user's own experiments (e.g. a custom reward graph)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -438,7 +437,7 @@ def main(
         written.append(path)
 
     has_rows = set(results.episodes["experiment"]) | set(results.epochs["experiment"])
-    for name in TRAINING_EXPERIMENTS:
+    for name in [*TRAINING_EXPERIMENTS, *own]:
         if name in has_rows:
             save(training_figure(results, name), TRAINING_FILE.format(experiment=name))
         else:

@@ -202,6 +202,41 @@ def get_structure(name: str) -> RewardStructure:
         raise ValueError(f"unknown reward structure {name!r}; valid: {', '.join(STRUCTURES)}") from None
 
 
+def load_structure(path) -> RewardStructure:
+    """A structure from a JSON file: {"name": ..., "roots": [...], "edges": [[parent, child, passing_score], ...]}.
+
+    An edge may leave out its passing score (the parent's `PASSING_SCORES` entry is used) or be an object with
+    "parent", "child" and "passing_score". Raises ValueError naming the file and the problem.
+    """
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read the reward graph: {error}") from None
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not valid JSON: {error}") from None
+    expected = {"name", "roots", "edges"}
+    if not isinstance(data, dict) or not {"name", "roots"} <= set(data) or set(data) - expected:
+        found = sorted(data) if isinstance(data, dict) else type(data).__name__
+        raise ValueError(f"{path}: a reward graph is an object with keys name, roots, edges; found {found}")
+    edges = []
+    for k, item in enumerate(data.get("edges", [])):
+        if isinstance(item, dict):
+            item = [item.get("parent"), item.get("child"), item.get("passing_score")]
+        if not isinstance(item, list) or len(item) not in (2, 3) or not all(isinstance(s, str) for s in item[:2]):
+            raise ValueError(f"{path}: edge {k} is {item!r}; write [parent, child] or [parent, child, passing_score]")
+        parent, child = item[0], item[1]
+        score = item[2] if len(item) == 3 and item[2] is not None else PASSING_SCORES.get(parent, float("nan"))
+        edges.append(Edge(parent, child, score))
+    try:
+        return RewardStructure(str(data["name"]), tuple(data["roots"]), tuple(edges))
+    except (ValueError, TypeError) as error:
+        raise ValueError(f"{path}: {error}") from None
+
+
 class RewardEvaluator:
     """Evaluates a structure on a stream of states of N robots, keeping each robot's achievement scores.
 
