@@ -87,22 +87,7 @@ def plot_max_reward(data: pd.DataFrame, ax: Axes | None = None, episodes: tuple[
     Returns:
         The Axes.
     """
-    ax = _axes(ax)
-    if episodes is not None:
-        data = data.loc[data["episode"].between(*episodes)]
-    for skill in SKILL_ORDER:
-        rows = data.loc[data["skill"] == skill].sort_values("episode")
-        if not rows.empty:
-            _curve(ax, rows["episode"].to_numpy(), rows, SKILL_COLOURS[skill], SKILL_LABELS[skill], skill)
-    if data.empty:
-        _no_data(ax, "no complete episode yet")
-    if episodes is not None:
-        ax.set_xlim(*episodes)
-    ax.set_ylim(*REWARD_LIMITS)
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlabel("episode")
-    ax.set_ylabel("max raw skill reward")
-    return ax
+    return _skill_curves(data, ax, "episode", episodes, "max raw skill reward", "no complete episode yet")
 
 
 def plot_progression(data: pd.DataFrame, ax: Axes | None = None, epochs: tuple[int, int] | None = None) -> Axes:
@@ -116,21 +101,27 @@ def plot_progression(data: pd.DataFrame, ax: Axes | None = None, epochs: tuple[i
     Returns:
         The Axes.
     """
+    return _skill_curves(data, ax, "epoch", epochs, "epoch-mean raw skill reward", "no epoch rows")
+
+
+def _skill_curves(data: pd.DataFrame, ax: Axes | None, x: str, window: tuple[int, int] | None, ylabel: str,
+                  empty: str) -> Axes:  # fmt: skip
+    """One median line with a quartile band per skill against column `x`, optionally within an inclusive window."""
     ax = _axes(ax)
-    if epochs is not None:
-        data = data.loc[data["epoch"].between(*epochs)]
+    if window is not None:
+        data = data.loc[data[x].between(*window)]
     for skill in SKILL_ORDER:
-        rows = data.loc[data["skill"] == skill].sort_values("epoch")
+        rows = data.loc[data["skill"] == skill].sort_values(x)
         if not rows.empty:
-            _curve(ax, rows["epoch"].to_numpy(), rows, SKILL_COLOURS[skill], SKILL_LABELS[skill], skill)
+            _curve(ax, rows[x].to_numpy(), rows, SKILL_COLOURS[skill], SKILL_LABELS[skill], skill)
     if data.empty:
-        _no_data(ax, "no epoch rows")
-    if epochs is not None:
-        ax.set_xlim(*epochs)
+        _no_data(ax, empty)
+    if window is not None:
+        ax.set_xlim(*window)
     ax.set_ylim(*REWARD_LIMITS)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("epoch-mean raw skill reward")
+    ax.set_xlabel(x)
+    ax.set_ylabel(ylabel)
     return ax
 
 
