@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import platform
 import random
 import subprocess
@@ -188,8 +189,6 @@ def versions() -> dict[str, str | None]:
 
 
 def machine() -> dict[str, Any]:
-    import os
-
     return {"node": platform.node(), "processor": platform.machine(), "cpus": os.cpu_count(),
             "python": platform.python_version(), "system": platform.platform()}  # fmt: skip
 
@@ -255,7 +254,10 @@ class TrainingObserver(AlgoObserver):
         next_episode = self.ended_in_epoch + 1
         self.ended_in_epoch = None
         self.spec.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        self.algo.save(str(self.spec.checkpoint_dir / f"episode{next_episode:04d}"))
+        # Written aside, then renamed: a kill never leaves a half-written checkpoint where --resume looks.
+        partial = self.spec.checkpoint_dir / f"partial-episode{next_episode:04d}"  # rl_games appends .pth
+        self.algo.save(str(partial))
+        os.replace(f"{partial}.pth", self.spec.checkpoint_dir / f"episode{next_episode:04d}.pth")
         rate = self.recorder.progress.steps_per_second
         self.spec.writer.update_run(episodes_done=next_episode, steps_per_second=rate)
         seed_everything(episode_seed(self.spec.seed, next_episode))
