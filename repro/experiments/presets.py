@@ -53,7 +53,7 @@ class Preset:
     activation: str = "elu"  # (paper)
     learning_rate: float = 5e-3  # (paper)
     gamma: float = 0.99  # discount (paper)
-    eval_episodes: int = 2  # episodes played by a deployment experiment
+    eval_episodes: int = 1  # episodes played by a deployment experiment (quartiles are across robots)
     num_workers: int | None = None  # simulation worker processes; None: one per core
     settle_steps: int | None = None  # overrides SimulationConfig.settle_steps when set
     ppo: PPOSettings = field(default_factory=PPOSettings)
@@ -104,7 +104,6 @@ SMOKE = dataclasses.replace(
     episodes=2,
     episode_steps=64,
     horizon_length=16,
-    eval_episodes=1,
     num_workers=2,
     settle_steps=10,
 )

@@ -40,7 +40,7 @@ def test_smaller_presets_change_only_what_must_change():
 
     assert changed(CPU) == {"name", "num_robots", "minibatch_size", "episodes"}
     assert changed(SMOKE) <= {"name", "num_robots", "minibatch_size", "episodes", "episode_steps", "horizon_length",
-                              "eval_episodes", "num_workers", "settle_steps"}  # fmt: skip
+                              "num_workers", "settle_steps"}  # fmt: skip
     assert SMOKE.aligned and not PAPER.aligned  # 3000 / 32 is not whole: paper-scale resume restarts the episode
 
 
