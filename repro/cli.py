@@ -41,7 +41,7 @@ def _spec(args, name: str):
 def run_one(args, name: str) -> dict:
     spec = _spec(args, name)
     print(f"{name}: preset {spec.preset.name} ({spec.preset.num_robots} robots, {spec.preset.episodes} episodes), "
-          f"seed {spec.seed}, results in {spec.writer.path}", file=sys.stderr)  # fmt: skip
+          f"seed {spec.seed}, results in {spec.path}", file=sys.stderr)  # fmt: skip
     if spec.experiment.is_deployment:
         from repro.experiments.evaluation import evaluate
 

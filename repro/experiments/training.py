@@ -23,7 +23,7 @@ from repro.envs.simulation import SimulationConfig
 from repro.experiments.presets import Preset
 from repro.experiments.recording import EpisodeRecorder
 from repro.experiments.registry import Experiment
-from repro.results import RunWriter
+from repro.results import RunWriter, run_dir
 
 RL_GAMES_ENV = "repro_icub"
 CHECKPOINTS = "checkpoints"
@@ -42,12 +42,17 @@ class RunSpec:
     ray_address: str | None = None
 
     @property
+    def path(self) -> Path:
+        """The run's results folder (not created here)."""
+        return run_dir(self.results_dir, self.experiment.name, self.preset.name, self.seed)
+
+    @property
     def writer(self) -> RunWriter:
         return RunWriter(self.results_dir, self.experiment.name, self.preset.name, self.seed)
 
     @property
     def checkpoint_dir(self) -> Path:
-        return self.writer.path / CHECKPOINTS
+        return self.path / CHECKPOINTS
 
 
 def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
@@ -106,7 +111,7 @@ def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
         "config": {
             "name": name,
             "full_experiment_name": name,
-            "train_dir": str(spec.writer.path / "rl_games"),  # rl_games' own TensorBoard summaries live here
+            "train_dir": str(spec.path / "rl_games"),  # rl_games' own TensorBoard summaries live here
             "env_name": RL_GAMES_ENV,
             "env_config": {
                 "num_workers": preset.num_workers,
