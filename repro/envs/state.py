@@ -74,12 +74,19 @@ class RobotState:
         return RobotState(**{f.name: getattr(self, f.name)[index] for f in fields(RobotState)})
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (np.cross costs ~60 us a call on these small arrays; this ~10 us)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+
+
 def rotate(quaternion: np.ndarray, vector: np.ndarray) -> np.ndarray:
     """Rotate `vector` (..., 3) by unit `quaternion` (..., 4), (x, y, z, w)."""
     q = quaternion[..., :3]
     w = quaternion[..., 3:4]
-    t = 2.0 * np.cross(q, vector)
-    return vector + w * t + np.cross(q, t)
+    t = 2.0 * cross(q, vector)
+    return vector + w * t + cross(q, t)
 
 
 def conjugate(quaternion: np.ndarray) -> np.ndarray:
@@ -88,8 +95,8 @@ def conjugate(quaternion: np.ndarray) -> np.ndarray:
 
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b of (..., 4) quaternions (x, y, z, w)."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
         [
             aw * bx + ax * bw + ay * bz - az * by,
