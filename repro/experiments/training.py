@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import platform
 import random
@@ -339,7 +338,3 @@ def _close_env(algo) -> None:
     env = getattr(algo, "vec_env", None) if algo is not None else None
     if env is not None and hasattr(env, "close"):
         env.close()
-
-
-def describe(spec: RunSpec) -> str:
-    return json.dumps(jsonable(rl_games_params(spec)), indent=2)
