@@ -94,7 +94,8 @@ def cmd_render(args) -> int:
     from repro.experiments.rendering import render_policy
 
     for path in render_policy(Path(args.checkpoint), EXPERIMENTS[args.experiment], PRESETS[args.preset],
-                              Path(args.out), steps=args.steps, seed=args.seed):  # fmt: skip
+                              Path(args.out), steps=args.steps, seed=args.seed,
+                              stochastic=args.stochastic):  # fmt: skip
         print(path)
     return 0
 
@@ -144,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--out", default="figures")
     render.add_argument("--steps", type=int, default=None, help="control steps to play (default: one episode)")
     render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--stochastic", action="store_true", help="sample actions as in training (default: mean)")
     render.set_defaults(func=cmd_render)
 
     commands.add_parser("bench", help="simulation throughput vs the naive PyBullet baseline", add_help=False)

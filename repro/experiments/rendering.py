@@ -15,8 +15,11 @@ GIF_FPS = 10
 
 
 def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_dir: Path,
-                  steps: int | None = None, seed: int = 0) -> list[Path]:  # fmt: skip
-    """Play `checkpoint` for one robot in `experiment`'s environment; write `learned_actions.png` and `.gif`."""
+                  steps: int | None = None, seed: int = 0, stochastic: bool = False) -> list[Path]:  # fmt: skip
+    """Play `checkpoint` for one robot in `experiment`'s environment; write `learned_actions.png` and `.gif`.
+
+    The policy's mean action by default; `stochastic` samples actions as during training.
+    """
     import imageio.v3 as iio
     import matplotlib
 
@@ -40,7 +43,7 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     frames = [moments[0][2]]
     for step in range(1, steps + 1):
         with torch.no_grad():
-            action = player.get_action(torch.from_numpy(obs[None]), is_deterministic=True)
+            action = player.get_action(torch.from_numpy(obs[None]), is_deterministic=not stochastic)
         obs, _, terminated, truncated, info = env.step(np.clip(action.numpy().reshape(-1), -1, 1))
         newly = [s for s, r in info.get("skill_rewards", {}).items() if s not in passed and r >= PASSING_SCORES[s]]
         if newly or step % GIF_EVERY == 0:
