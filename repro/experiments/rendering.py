@@ -65,7 +65,8 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
         ax.axis("off")
     missing = [s for s in PASSING_SCORES if s not in passed]
     note = f"; not reached: {', '.join(missing)}" if missing else ""
-    figure.suptitle(f"{experiment.name}, preset {preset.name}: first pass of each skill{note}", fontsize=9)
+    actions = "sampled actions" if stochastic else "mean actions"
+    figure.suptitle(f"{experiment.name}, {checkpoint.name} ({actions}): first pass of each skill{note}", fontsize=9)
     figure.savefig(strip, dpi=100, bbox_inches="tight")
     plt.close(figure)
     gif = out_dir / "learned_actions.gif"
