@@ -66,7 +66,9 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     missing = [s for s in PASSING_SCORES if s not in passed]
     note = f"; not reached: {', '.join(missing)}" if missing else ""
     actions = "sampled actions" if stochastic else "mean actions"
-    figure.suptitle(f"{experiment.name}, {checkpoint.name} ({actions}): first pass of each skill{note}", fontsize=9)
+    trained = f"{checkpoint.parent.parent.name}/{checkpoint.name}"  # <preset>-seed<S>/episode<K>.pth
+    figure.suptitle(f"{experiment.name}, checkpoint {trained}, 1 robot, {actions}: first pass of each skill{note}",
+                    fontsize=9)  # fmt: skip
     figure.savefig(strip, dpi=100, bbox_inches="tight")
     plt.close(figure)
     gif = out_dir / "learned_actions.gif"
