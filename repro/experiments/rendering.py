@@ -35,6 +35,7 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     if not checkpoint.exists():
         raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
     player = load_policy(RunSpec(experiment, preset, seed), checkpoint)
+    torch.manual_seed(seed)  # sampled actions replay with the same seed
     env = ICubDevelopEnv(env_config(experiment, preset), reward=make_reward(experiment.reward), render_mode="rgb_array")
     steps = steps or preset.episode_steps
     obs, _ = env.reset(seed=seed)
