@@ -106,7 +106,7 @@ class EpisodeRecorder:
 
     def _postfix(self) -> str:
         skills = " ".join(f"{s}={b:.2f}" for s, b in zip(self.skills, self.best, strict=True))
-        epoch = self.window_step // self.horizon
+        epoch = max(self.window_step - 1, 0) // self.horizon  # the epoch the last recorded step belongs to
         return f"episode {self.episode}/{self.episodes} epoch {epoch} best {skills}"
 
     def close(self) -> None:
