@@ -1,9 +1,10 @@
 """Prepare the iCub URDF from `icub-models` for PyBullet, once, into a cache outside the repository.
 
-The raw `iCubGazeboV2_7` model cannot be loaded as-is (see DESIGN.md, "The robot"):
+Any `icub-models` model is prepared the same way (`ROBOT_NAME`, `iCubGazeboV2_7`, by default; `iCubGazeboV3` too).
+The raw models cannot be loaded as-is (see DESIGN.md, "The robot"):
 
-* 175 of its 214 links are sensor/skin/frame links without `<inertial>`; PyBullet gives each 1 kg and the robot
-  weighs 208 kg instead of 33.06 kg. They are stripped, with the fixed joints that hold them.
+* 175 of V2_7's 214 links (16 of V3's 58) are sensor/skin/frame links without `<inertial>`; PyBullet gives each
+  1 kg and V2_7 weighs 208 kg instead of 33.06 kg. They are stripped, with the fixed joints that hold them.
 * Its collision meshes are STL files whose convex hulls have up to 2175 vertices. Each is replaced by the convex
   hull of `HULL_VERTICES` of its points chosen by farthest-point sampling (deterministic), written as OBJ.
 * Visual meshes are dropped from the training model (kept, with resolved paths, in the rendering model).
@@ -22,7 +23,7 @@ import numpy as np
 ROBOT_NAME = "iCubGazeboV2_7"
 HULL_VERTICES = 32  # per collision mesh; ~32 doubled the step rate in the probe with no loss of stability
 PREPARATION_VERSION = "2"  # bump when the preparation changes, so caches are rebuilt
-TRUE_MASS = 33.0617  # kg, the sum of the URDF's <inertial> masses
+TRUE_MASS = 33.0617  # kg, the sum of V2_7's <inertial> masses (V3: 52.4671); `urdf_mass` computes it for any model
 
 
 @dataclass(frozen=True)
@@ -34,10 +35,61 @@ class PreparedModel:
     source_urdf: Path
 
 
-def source_urdf_path() -> Path:
+def source_urdf_path(robot: str = ROBOT_NAME) -> Path:
     import icub_models
 
-    return Path(icub_models.get_model_file(ROBOT_NAME))
+    try:
+        return Path(icub_models.get_model_file(robot))
+    except FileNotFoundError:
+        names = ", ".join(sorted(icub_models.get_robot_names()))
+        raise FileNotFoundError(f"icub-models has no model {robot!r}; it has: {names}") from None
+
+
+def urdf_mass(path: Path) -> float:
+    """Sum of the `<inertial>` masses of a URDF's links (kg): the robot's true mass."""
+    root = ET.parse(path).getroot()
+    return sum(float(link.find("inertial/mass").get("value")) for link in root.findall("link[inertial]"))
+
+
+@dataclass(frozen=True)
+class ForceTorqueSensor:
+    """A six-axis F/T sensor of the source URDF: a fixed joint between two links with mass.
+
+    `URDF_MERGE_FIXED_LINKS` merges `child` into `parent`, so PyBullet cannot read this joint's wrench directly.
+    `xyz`/`rpy` place the sensor frame in the joint frame (which is the child link's frame).
+    """
+
+    name: str
+    joint: str
+    parent: str
+    child: str
+    frame: str  # "sensor", "child" or "parent": the frame the readings are expressed in
+    direction: str  # "child_to_parent" or "parent_to_child": which wrench is measured
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+
+
+def force_torque_sensors(path: Path) -> tuple[ForceTorqueSensor, ...]:
+    """The `<sensor type="force_torque">` elements of a source URDF (the prepared one strips their frames)."""
+    root = ET.parse(path).getroot()
+    joints = {joint.get("name"): joint for joint in root.findall("joint")}
+    sensors = []
+    for sensor in root.findall("sensor[@type='force_torque']"):
+        joint = joints[sensor.find("parent").get("joint")]
+        origin = sensor.find("origin")
+        sensors.append(
+            ForceTorqueSensor(
+                name=sensor.get("name"),
+                joint=joint.get("name"),
+                parent=joint.find("parent").get("link"),
+                child=joint.find("child").get("link"),
+                frame=sensor.findtext("force_torque/frame", "child"),
+                direction=sensor.findtext("force_torque/measure_direction", "child_to_parent"),
+                xyz=tuple(float(v) for v in origin.get("xyz", "0 0 0").split()),
+                rpy=tuple(float(v) for v in origin.get("rpy", "0 0 0").split()),
+            )
+        )
+    return tuple(sensors)
 
 
 def cache_root() -> Path:
@@ -113,14 +165,25 @@ def strip_massless_links(root: ET.Element) -> None:
         axis.set("xyz", " ".join(f"{v:.12g}" for v in xyz / np.linalg.norm(xyz)))
 
 
-def prepare(cache: Path | None = None) -> PreparedModel:
-    """Build (or reuse) the cleaned training and rendering URDFs. Safe to call from many processes."""
-    source = source_urdf_path()
+def check_masses(root: ET.Element, true_mass: float, robot: str) -> None:
+    """Every kept link has a positive mass and together they weigh the source URDF's true mass."""
+    masses = {link.get("name"): link.find("inertial/mass") for link in root.findall("link")}
+    massless = [name for name, mass in masses.items() if mass is None or float(mass.get("value")) <= 0]
+    if massless:
+        raise ValueError(f"{robot}: massless links left after stripping: {', '.join(massless)}")
+    total = sum(float(mass.get("value")) for mass in masses.values())
+    if abs(total - true_mass) > 1e-6 * true_mass:
+        raise ValueError(f"{robot}: kept links weigh {total:.4f} kg, the URDF {true_mass:.4f} kg")
+
+
+def prepare(cache: Path | None = None, robot: str = ROBOT_NAME) -> PreparedModel:
+    """Build (or reuse) the cleaned training and rendering URDFs of `robot`. Safe to call from many processes."""
+    source = source_urdf_path(robot)
     share_dir = source.parents[2]
     text = source.read_bytes()
     key = f"{PREPARATION_VERSION}|{HULL_VERTICES}|{share_dir}".encode()  # the render model points into share_dir
     digest = hashlib.sha256(text + key).hexdigest()[:12]
-    folder = (cache or cache_root()) / f"{ROBOT_NAME}-{digest}"
+    folder = (cache or cache_root()) / f"{robot}-{digest}"  # one folder per model and source version
     model = PreparedModel(folder / "train.urdf", folder / "render.urdf", source)
     if model.train_urdf.exists() and model.render_urdf.exists():
         return model
@@ -129,6 +192,7 @@ def prepare(cache: Path | None = None) -> PreparedModel:
     (staging / "hulls").mkdir(parents=True, exist_ok=True)
     root = ET.fromstring(text)
     strip_massless_links(root)
+    check_masses(root, urdf_mass(source), robot)
     for link in root.findall("link"):
         for collision in link.findall("collision"):
             mesh = collision.find("geometry/mesh")

@@ -1,0 +1,165 @@
+"""The robot models a run can choose (`--robot icub-v2_7`, `--robot icub-v3`), each with its own joint table.
+
+Both models have the same 32 joint names (`repro.envs.joints.JOINT_NAMES`); every table here is in that order.
+Their trees differ, so their bodies after `URDF_MERGE_FIXED_LINKS` and their root frames differ too (measured in
+PyBullet at q = 0 with the identity base orientation; tests/envs/test_robots.py checks both).
+
+V3 JOINT TABLE: every row is an estimate. The V3 URDF's efforts and velocities are placeholders (50000 / 120), and
+no iCub 3 document gives a joint stall torque or speed. The icub-tech-iit page 'iCub 3 joints' names each joint's
+motor and harmonic drive; the stall torque is the smaller of the drive's repeated-peak torque and what the motor
+can push through the reduction, and the no-load speed is the motor's no-load speed over the reduction:
+
+* MOOG OD 49.2 frameless motors (C2900576, L 24.7; C2900575, L 17.7): taken equal to the OD 49 MOOG motor of the
+  iCub 2.5 legs, which gives 37 N m and 7.64 rad/s through 1:100 (robotology/community#256, the V2_7 leg values);
+  the shorter C2900575 is scaled by length (26.5 N m at 1:100).
+* MOOG C2900580 (OD 72.4, L 27.5): torque scaled by the active volume D^2 L, x2.4 (89 N m at 1:100); no-load speed
+  by 1/sqrt(2.4) (4.9 rad/s), as if the gain were split evenly between torque constant and current.
+* Harmonic drive repeated-peak torques at 1:100 (Harmonic Drive CSD series catalogue, values recalled, not checked
+  here): CSD-17 37 N m, CSD-20 57 N m, CSD-25 110 N m; CSD-17-160 also 37 N m.
+* Wrists and neck have the same DC drive trains as V2_7's (the V2_7 table already cites the iCub 3 page): V2_7's
+  values are reused.
+
+V3's legs are not V2_7's: larger motors at hip pitch, knee and ankle pitch, CSD-25 drives at knee and ankle pitch,
+1:160 at ankle roll, a narrower knee range (-1.22..0.09 rad against -2.16..0.07), ankle pitch +-0.79 (V2_7 +-0.61),
+and much heavier links (lower leg 5.1 kg against 1.5 kg). Its torso joint order is roll, pitch, yaw from the pelvis
+(V2_7: pitch, roll, yaw).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from repro.envs.joints import JOINT_NAMES, JOINTS, Joint
+from repro.envs.state import BODY_NAMES
+
+_ICUB3 = "icub-tech-iit documentation 'iCub 3 joints' (docs/icub3/icub3-joints.md)"
+_SEA = "robotology/community#256 (iCub 2.5 leg motor, 37 N m / 7.64 rad/s at 1:100)"
+_HD = "Harmonic Drive CSD repeated-peak torque (recalled catalogue value)"
+
+
+def _v3(name: str, torque: float, speed: float, drive: str, basis: str) -> Joint:
+    return Joint(name, torque, speed, f"{_ICUB3}: {drive}; {basis}", estimate=True)
+
+
+_SMALL = f"motor-limited, {_SEA}"
+_BIG = f"motor 37 N m x2.4 (volume D^2 L vs OD 49.2) capped by the drive, {_HD}; speed 7.64/sqrt(2.4) ({_SEA})"
+
+
+def _v3_leg(side: str) -> list[Joint]:
+    return [
+        _v3(f"{side}_hip_pitch", 57.0, 4.9, "MOOG C2900580 + CSD-20-100", f"drive-limited 57 N m, {_BIG}"),
+        _v3(f"{side}_hip_roll", 37.0, 7.64, "MOOG C2900576 + CSD-20-100", _SMALL),
+        _v3(f"{side}_hip_yaw", 37.0, 7.64, "MOOG C2900576 + CSD-20-100", _SMALL),
+        _v3(f"{side}_knee", 85.0, 4.9, "MOOG C2900580 + CSD-25-100", f"motor-limited 89 rounded down, {_BIG}"),
+        _v3(f"{side}_ankle_pitch", 85.0, 4.9, "MOOG C2900580 + CSD-25-100", f"motor-limited 89 rounded down, {_BIG}"),
+        _v3(
+            f"{side}_ankle_roll",
+            37.0,
+            4.8,
+            "MOOG C2900575 + CSD-17-160",
+            f"motor 26.5 x 1.6 = 42 N m, drive-limited to 37 ({_HD}); speed 7.64 x 100/160 ({_SEA})",
+        ),
+    ]
+
+
+def _v3_arm(side: str) -> list[Joint]:
+    shoulder = "MOOG C2900576 + harmonic drive 1:100 (size not given)"
+    wrist = {j.name: j for j in JOINTS}
+    return [
+        _v3(f"{side}_shoulder_pitch", 37.0, 7.64, shoulder, _SMALL),
+        _v3(f"{side}_shoulder_roll", 37.0, 7.64, shoulder, _SMALL),
+        _v3(f"{side}_shoulder_yaw", 37.0, 7.64, shoulder, _SMALL),
+        _v3(f"{side}_elbow", 37.0, 7.64, shoulder, _SMALL),
+    ] + [
+        _v3(n, wrist[n].stall_torque, wrist[n].no_load_speed, drive, f"V2_7 value reused ({wrist[n].source})")
+        for n, drive in (
+            (f"{side}_wrist_prosup", "DC motor + harmonic drive 1:100"),
+            (f"{side}_wrist_pitch", "DC motor, gearbox 1:159, cables 14/18.8 (coupled with yaw)"),
+            (f"{side}_wrist_yaw", "DC motor, gearbox 1:159, cables 14/18.8 (coupled with pitch)"),
+        )
+    ]
+
+
+def _v3_neck() -> list[Joint]:
+    v2 = {j.name: j for j in JOINTS}
+    coupled = "DC motor, belt 18/28, harmonic drive 1:100, cables 30.5/31.7 (pitch and roll coupled)"
+    return [
+        _v3(n, v2[n].stall_torque, v2[n].no_load_speed, drive, f"V2_7 value reused ({v2[n].source})")
+        for n, drive in (
+            ("neck_pitch", coupled),
+            ("neck_roll", coupled),
+            ("neck_yaw", "DC motor + harmonic drive 1:100"),
+        )
+    ]
+
+
+V3_JOINTS: tuple[Joint, ...] = tuple(
+    _v3_leg("l")
+    + _v3_leg("r")
+    + [
+        _v3("torso_pitch", 37.0, 7.64, "waist pitch: MOOG C2900576 + CSD-20-100", _SMALL),
+        _v3("torso_roll", 37.0, 7.64, "waist roll: MOOG C2900576 + CSD-20-100", _SMALL),
+        _v3("torso_yaw", 37.0, 7.64, "upper-body yaw: MOOG C2900576 + harmonic drive 1:100", _SMALL),
+    ]
+    + _v3_neck()
+    + _v3_arm("l")
+    + _v3_arm("r")
+)
+
+# (axis index, sign) of the robot's left, up and front directions in PyBullet's base frame (root inertial frame)
+Axes = tuple[tuple[int, int], tuple[int, int], tuple[int, int]]
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A robot model: its CLI name, the `icub-models` model, and its joint table in `JOINT_NAMES` order."""
+
+    name: str
+    model: str
+    joints: tuple[Joint, ...]
+    mass: float  # kg, the sum of the URDF's <inertial> masses
+    body_names: tuple[str, ...]  # bodies after URDF_MERGE_FIXED_LINKS, root first, grouped like state.BODY_NAMES
+    root_axes: Axes  # left, up, front
+
+    def __post_init__(self) -> None:
+        if tuple(j.name for j in self.joints) != JOINT_NAMES:
+            raise ValueError(f"{self.name}: the joint table is not in JOINT_NAMES order")
+
+
+def _chain(side: str, *links: str) -> tuple[str, ...]:
+    return tuple(f"{side}_{link}" for link in links)
+
+
+_LEG = ("hip_1", "hip_2", "upper_leg", "lower_leg", "ankle_1", "ankle_2")
+V2_7 = Robot(
+    name="icub-v2_7",
+    model="iCubGazeboV2_7",
+    joints=JOINTS,
+    mass=33.0617,
+    body_names=BODY_NAMES,
+    root_axes=((0, 1), (1, 1), (2, 1)),  # +x left, +y up the spine, +z front (within ~13 deg)
+)
+V3 = Robot(
+    name="icub-v3",
+    model="iCubGazeboV3",
+    joints=V3_JOINTS,
+    mass=52.4671,
+    # neck_1 is fixed to the chest, and the arm F/T joint fixes shoulder_3 to shoulder_2: both merge away
+    body_names=("root_link",)
+    + _chain("l", *_LEG)
+    + _chain("r", *_LEG)
+    + ("torso_1", "torso_2", "chest", "neck_2", "neck_3", "head")
+    + _chain("l", "shoulder_1", "shoulder_2", "upper_arm", "elbow_1", "forearm", "wrist_1", "hand")
+    + _chain("r", "shoulder_1", "shoulder_2", "upper_arm", "elbow_1", "forearm", "wrist_1", "hand"),
+    root_axes=((0, -1), (2, 1), (1, 1)),  # +x right, +y front, +z up (within ~3 deg): identity stands it upright
+)
+ROBOTS: dict[str, Robot] = {robot.name: robot for robot in (V2_7, V3)}
+DEFAULT_ROBOT = V2_7.name
+
+
+def get_robot(name: str) -> Robot:
+    """The robot called `name` on the command line; unknown names raise with the valid ones."""
+    try:
+        return ROBOTS[name]
+    except KeyError:
+        raise KeyError(f"unknown robot {name!r}; valid: {', '.join(ROBOTS)}") from None
