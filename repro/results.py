@@ -4,7 +4,15 @@ Layout, one folder per run::
 
     <results>/<experiment>/<preset>-seed<S>/episodes.csv   one row per (episode, robot, skill)
     <results>/<experiment>/<preset>-seed<S>/epochs.csv     one row per (episode, epoch, skill)
+    <results>/<experiment>/<preset>-seed<S>/diagnostics.csv one row per learner update (training runs only)
     <results>/<experiment>/<preset>-seed<S>/run.json       run metadata (preset, config, versions, status, ...)
+
+episodes.csv per (episode, robot, skill): `max_reward` (the raw skill reward's maximum in the episode), `passed`
+(it reached the passing score of the run's own reward structure), `max_gated` (the maximum of the skill's gated
+reward: the sum of the reward terms A_ij * R_j of the edges into it, or its raw reward if it is a root, 0 if the
+structure does not reward it) and `first_pass_step` (control steps into the episode when it first passed, 1 = the
+first step; empty if never). Files written before the last two existed still load: those columns read as NaN /
+<NA> and `Results.legacy_runs` names the runs, so figures can say they are stale.
 
 Rows are raw and tidy (never aggregated across robots before saving, except the per-epoch quartiles, which
 cannot be rebuilt afterwards). They are appended and flushed as they are produced, so a killed run keeps every
@@ -36,12 +44,30 @@ EPISODES_FILE = "episodes.csv"
 EPOCHS_FILE = "epochs.csv"
 RUN_FILE = "run.json"
 
-EPISODE_COLUMNS = ("experiment", "preset", "seed", "episode", "robot", "skill", "max_reward", "passed", "global_step")
+DIAGNOSTICS_FILE = "diagnostics.csv"
+
+# The columns episodes.csv had before gated rewards and pass times were recorded (still readable).
+LEGACY_EPISODE_COLUMNS = (
+    "experiment", "preset", "seed", "episode", "robot", "skill", "max_reward", "passed", "global_step",
+)  # fmt: skip
+EPISODE_GATED_COLUMNS = ("max_gated", "first_pass_step")
+EPISODE_COLUMNS = LEGACY_EPISODE_COLUMNS + EPISODE_GATED_COLUMNS
 EPOCH_COLUMNS = ("experiment", "preset", "seed", "episode", "epoch", "skill", "q1", "median", "q3", "max")
+# One row per rl_games epoch (rollout + update). `update` is rl_games' epoch number (1-based, continues on resume);
+# `episode`/`epoch` locate the rollout's first step; `global_step` counts robot-steps at the rollout's end.
+# lr_start: the learning rate the update began with; lr_end: after the adaptive schedule (what the next one uses).
+# kl, entropy, actor_loss, value_loss: means over the update's minibatches (as rl_games' TensorBoard scalars);
+# action_std: mean over joints of the policy's action standard deviation after the update; clip_fraction and
+# explained_variance come from rl_games' PPO diagnostics (empty when unavailable).
+DIAGNOSTIC_COLUMNS = (
+    "experiment", "preset", "seed", "update", "episode", "epoch", "global_step", "lr_start", "lr_end", "kl",
+    "action_std", "entropy", "actor_loss", "value_loss", "clip_fraction", "explained_variance",
+)  # fmt: skip
 EPISODE_KEY = ("episode", "robot", "skill")
 EPOCH_KEY = ("episode", "epoch", "skill")
+DIAGNOSTIC_KEY = ("update",)
 
-RUN_STATUSES = ("running", "finished", "failed")
+RUN_STATUSES = ("running", "finished", "failed", "interrupted")  # interrupted: stopped by SIGINT/SIGTERM
 # Keys every run.json carries; values may be null while unknown (e.g. wall_time of a run that just started).
 RUN_KEYS = (
     "experiment",
@@ -63,8 +89,23 @@ REWARD_MAX = 1.0
 REWARD_SLACK = 1e-6
 
 _RUN_FOLDER = re.compile(r"^(?P<preset>[A-Za-z0-9_.-]+?)-seed(?P<seed>\d+)$")
-_INT_COLUMNS = ("seed", "episode", "robot", "epoch", "global_step")
+_INT_COLUMNS = ("seed", "episode", "robot", "epoch", "global_step", "update")
 _FLOAT_COLUMNS = ("max_reward", "q1", "median", "q3", "max")
+_NULLABLE_INT_COLUMNS = ("first_pass_step",)  # empty: never
+# Other float columns: (lowest, highest, may be empty). A gated reward sums the terms of every edge into a skill,
+# so it can exceed 1; KL, entropy and the actor loss may be negative (rounding, a narrow Gaussian, advantages).
+_BOUNDED_COLUMNS = {
+    "max_gated": (0.0, np.inf, False),
+    "lr_start": (0.0, np.inf, False),
+    "lr_end": (0.0, np.inf, False),
+    "kl": (-np.inf, np.inf, False),
+    "action_std": (0.0, np.inf, False),
+    "entropy": (-np.inf, np.inf, False),
+    "actor_loss": (-np.inf, np.inf, False),
+    "value_loss": (0.0, np.inf, False),
+    "clip_fraction": (0.0, 1.0, True),
+    "explained_variance": (-np.inf, 1.0, True),
+}
 _TRUE = ("true", "1")
 _FALSE = ("false", "0")
 
@@ -95,12 +136,16 @@ class Results:
         epochs: Rows of every epochs.csv, columns `EPOCH_COLUMNS`.
         runs: run.json contents by `RunKey`.
         root: The folder the results were loaded from.
+        diagnostics: Rows of every diagnostics.csv, columns `DIAGNOSTIC_COLUMNS` (none for deployment runs).
+        legacy_runs: Runs whose episodes.csv predates `EPISODE_GATED_COLUMNS` (those read as NaN / <NA>).
     """
 
     episodes: pd.DataFrame
     epochs: pd.DataFrame
     runs: dict[RunKey, dict[str, Any]] = field(default_factory=dict)
     root: Path | None = None
+    diagnostics: pd.DataFrame = field(default_factory=lambda: empty_frame(DIAGNOSTIC_COLUMNS))
+    legacy_runs: frozenset[RunKey] = frozenset()
 
     @property
     def experiments(self) -> tuple[str, ...]:
@@ -128,7 +173,8 @@ class Results:
             and (preset is None or k.preset == preset)
             and (seed is None or k.seed == seed)
         }
-        return Results(keep(self.episodes), keep(self.epochs), runs, self.root)
+        legacy = frozenset(k for k in self.legacy_runs if k in runs)
+        return Results(keep(self.episodes), keep(self.epochs), runs, self.root, keep(self.diagnostics), legacy)
 
 
 def run_dir(results_dir: str | os.PathLike, experiment: str, preset: str, seed: int) -> Path:
@@ -175,6 +221,7 @@ class RunWriter:
         self.path.mkdir(parents=True, exist_ok=True)
         self.episodes_path = self.path / EPISODES_FILE
         self.epochs_path = self.path / EPOCHS_FILE
+        self.diagnostics_path = self.path / DIAGNOSTICS_FILE
         self.run_path = self.path / RUN_FILE
 
     def append_episodes(self, rows: pd.DataFrame | Sequence[Mapping[str, Any]]) -> int:
@@ -182,7 +229,8 @@ class RunWriter:
 
         Args:
             rows: Rows with the columns `EPISODE_COLUMNS`; `experiment`, `preset` and `seed` may be left out and
-                are then filled in from this writer.
+                are then filled in from this writer. `first_pass_step` is None (or NaN) for a skill never passed,
+                and must be given exactly where `passed` is true.
 
         Returns:
             The number of rows written.
@@ -205,6 +253,21 @@ class RunWriter:
             ResultsError: A row misses a column, has an unknown column or a bad value.
         """
         return self._append(self.epochs_path, rows, EPOCH_COLUMNS, EPOCH_KEY)
+
+    def append_diagnostics(self, rows: pd.DataFrame | Sequence[Mapping[str, Any]]) -> int:
+        """Validate and append rows to diagnostics.csv (one per learner update), flushed before returning.
+
+        Args:
+            rows: Rows with the columns `DIAGNOSTIC_COLUMNS`; `experiment`, `preset` and `seed` may be left out;
+                `clip_fraction` and `explained_variance` may be None where rl_games did not compute them.
+
+        Returns:
+            The number of rows written.
+
+        Raises:
+            ResultsError: A row misses a column, has an unknown column or a bad value.
+        """
+        return self._append(self.diagnostics_path, rows, DIAGNOSTIC_COLUMNS, DIAGNOSTIC_KEY)
 
     def write_run(self, meta: Mapping[str, Any]) -> Path:
         """Atomically write run.json.
@@ -257,12 +320,23 @@ class RunWriter:
         uninterrupted run has. An unfinished last line left by a kill is dropped too.
 
         Args:
-            episode: The first episode to drop.
+            episode: The first episode to drop (diagnostics rows go by the episode their rollout started in).
+
+        Raises:
+            ResultsError: Rows would be kept in an episodes.csv written before `EPISODE_GATED_COLUMNS` existed
+                (its rows cannot be continued in the current format; nothing is changed).
         """
-        for path, columns in ((self.episodes_path, EPISODE_COLUMNS), (self.epochs_path, EPOCH_COLUMNS)):
+        tables = ((self.episodes_path, EPISODE_COLUMNS), (self.epochs_path, EPOCH_COLUMNS),
+                  (self.diagnostics_path, DIAGNOSTIC_COLUMNS))  # fmt: skip
+        if int(episode) > 0 and self.episodes_path.exists() and _is_legacy(self.episodes_path):
+            raise ResultsError(
+                f"{self.episodes_path}: written before the columns {list(EPISODE_GATED_COLUMNS)} existed, so this "
+                "run cannot be continued in the current format; move the run folder away and run it again"
+            )
+        for path, columns in tables:
             if not path.exists():
                 continue
-            frame = _read_table(path, columns, drop_partial_tail=True)
+            frame = _read_table(path, columns, drop_partial_tail=True, optional=_optional(columns))
             kept = frame.loc[frame["episode"] < int(episode)]
             _atomic_write(path, _to_csv(kept, columns, header=True))
 
@@ -282,6 +356,8 @@ class RunWriter:
         _check_identity(frame, self.key, path)
         _check_unique(frame, key, path)
         _repair_partial_tail(path)
+        if columns == EPISODE_COLUMNS:
+            _check_passes(frame, path, first_line=None)
         new_file = not path.exists() or path.stat().st_size == 0
         if not new_file:
             _check_header(path, columns)
@@ -348,13 +424,22 @@ def validate_run(meta: Any, source: str | os.PathLike, expected: RunKey | None =
 
 
 def load_run(run_folder: str | os.PathLike) -> tuple[RunKey, dict[str, Any], pd.DataFrame, pd.DataFrame]:
+    """Load and validate one run folder's run.json, episodes.csv and epochs.csv (see `load_run_folder`)."""
+    key, meta, tables, _ = load_run_folder(run_folder)
+    return key, meta, tables[EPISODES_FILE], tables[EPOCHS_FILE]
+
+
+def load_run_folder(
+    run_folder: str | os.PathLike,
+) -> tuple[RunKey, dict[str, Any], dict[str, pd.DataFrame], bool]:
     """Load and validate one run folder.
 
     A run still in progress (status running) loads whatever complete rows exist; an unfinished last line left
-    by a write in progress is ignored.
+    by a write in progress is ignored. A missing CSV has no rows (deployment runs have no diagnostics.csv).
 
     Returns:
-        The run's key, its metadata, its episode rows and its epoch rows.
+        The run's key, its metadata, its rows by file name (episodes.csv, epochs.csv, diagnostics.csv) and
+        whether its episodes.csv is in the legacy format (without `EPISODE_GATED_COLUMNS`).
 
     Raises:
         ResultsError: Naming the file and the problem.
@@ -363,11 +448,17 @@ def load_run(run_folder: str | os.PathLike) -> tuple[RunKey, dict[str, Any], pd.
     key = parse_run_folder(run_folder)
     meta = read_run(run_folder)
     running = meta["status"] == "running"
-    episodes = _read_table(run_folder / EPISODES_FILE, EPISODE_COLUMNS, drop_partial_tail=running)
-    epochs = _read_table(run_folder / EPOCHS_FILE, EPOCH_COLUMNS, drop_partial_tail=running)
-    for frame, name, unique in ((episodes, EPISODES_FILE, EPISODE_KEY), (epochs, EPOCHS_FILE, EPOCH_KEY)):
+    tables = {}
+    for name, columns, unique in (
+        (EPISODES_FILE, EPISODE_COLUMNS, EPISODE_KEY),
+        (EPOCHS_FILE, EPOCH_COLUMNS, EPOCH_KEY),
+        (DIAGNOSTICS_FILE, DIAGNOSTIC_COLUMNS, DIAGNOSTIC_KEY),
+    ):
+        frame = _read_table(run_folder / name, columns, drop_partial_tail=running, optional=_optional(columns))
         _check_identity(frame, key, run_folder / name)
         _check_unique(frame, unique, run_folder / name)
+        tables[name] = frame
+    episodes = tables[EPISODES_FILE]
     bad_robot = episodes["robot"] >= meta["num_robots"]
     if bad_robot.any():
         line = int(np.flatnonzero(bad_robot.to_numpy())[0]) + 2
@@ -375,7 +466,8 @@ def load_run(run_folder: str | os.PathLike) -> tuple[RunKey, dict[str, Any], pd.
             f"{run_folder / EPISODES_FILE}: line {line}: robot {int(episodes['robot'][line - 2])} is out of range "
             f"for num_robots={meta['num_robots']} in run.json"
         )
-    return key, meta, episodes, epochs
+    legacy = (run_folder / EPISODES_FILE).exists() and _is_legacy(run_folder / EPISODES_FILE)
+    return key, meta, tables, legacy
 
 
 def load_results(results_dir: str | os.PathLike, experiments: Iterable[str] | None = None) -> Results:
@@ -387,7 +479,7 @@ def load_results(results_dir: str | os.PathLike, experiments: Iterable[str] | No
 
     Returns:
         All runs' rows and metadata. Rows are sorted by experiment, preset, seed, episode and then robot or
-        epoch, with skills in `SKILL_ORDER`.
+        epoch, with skills in `SKILL_ORDER`; diagnostics by experiment, preset, seed and update.
 
     Raises:
         ResultsError: The folder is missing, or a run folder, CSV or run.json does not follow the schema.
@@ -397,18 +489,23 @@ def load_results(results_dir: str | os.PathLike, experiments: Iterable[str] | No
         raise ResultsError(f"{root}: results folder does not exist (train something first, e.g. `repro run full`)")
     wanted = None if experiments is None else set(experiments)
     runs: dict[RunKey, dict[str, Any]] = {}
-    episode_frames, epoch_frames = [], []
+    legacy = set()
+    frames: dict[str, list[pd.DataFrame]] = {EPISODES_FILE: [], EPOCHS_FILE: [], DIAGNOSTICS_FILE: []}
     for experiment_dir in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
         if wanted is not None and experiment_dir.name not in wanted:
             continue
         for folder in sorted(p for p in experiment_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
-            key, meta, episodes, epochs = load_run(folder)
+            key, meta, tables, old = load_run_folder(folder)
             runs[key] = meta
-            episode_frames.append(episodes)
-            epoch_frames.append(epochs)
-    episodes = _concat(episode_frames, EPISODE_COLUMNS, ["experiment", "preset", "seed", "episode", "robot", "skill"])
-    epochs = _concat(epoch_frames, EPOCH_COLUMNS, ["experiment", "preset", "seed", "episode", "epoch", "skill"])
-    return Results(episodes, epochs, runs, root)
+            if old:
+                legacy.add(key)
+            for name, frame in tables.items():
+                frames[name].append(frame)
+    run_order = ["experiment", "preset", "seed"]
+    episodes = _concat(frames[EPISODES_FILE], EPISODE_COLUMNS, [*run_order, "episode", "robot", "skill"])
+    epochs = _concat(frames[EPOCHS_FILE], EPOCH_COLUMNS, [*run_order, "episode", "epoch", "skill"])
+    diagnostics = _concat(frames[DIAGNOSTICS_FILE], DIAGNOSTIC_COLUMNS, [*run_order, "update"])
+    return Results(episodes, epochs, runs, root, diagnostics, frozenset(legacy))
 
 
 def validate(results_dir: str | os.PathLike, experiments: Iterable[str] | None = None) -> Results:
@@ -432,7 +529,9 @@ def _typed(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
     for column in columns:
         if column in _INT_COLUMNS:
             out[column] = frame[column].astype(np.int64)
-        elif column in _FLOAT_COLUMNS:
+        elif column in _NULLABLE_INT_COLUMNS:
+            out[column] = frame[column].astype("Int64")
+        elif column in _FLOAT_COLUMNS or column in _BOUNDED_COLUMNS:
             out[column] = frame[column].astype(np.float64)
         elif column == "passed":
             out[column] = frame[column].astype(bool)
@@ -441,18 +540,37 @@ def _typed(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
     return out
 
 
+def _optional(columns: tuple[str, ...]) -> tuple[str, ...]:
+    """Columns a file of this table may lack (it was written before they existed)."""
+    return EPISODE_GATED_COLUMNS if columns == EPISODE_COLUMNS else ()
+
+
+def _header(path: Path) -> list[str]:
+    with open(path, encoding="utf-8") as handle:
+        return handle.readline().rstrip("\r\n").split(",")
+
+
+def _is_legacy(path: Path) -> bool:
+    """An episodes.csv with the columns it had before `EPISODE_GATED_COLUMNS` (an empty file is not legacy)."""
+    return path.stat().st_size > 0 and tuple(_header(path)) == LEGACY_EPISODE_COLUMNS
+
+
 def _concat(frames: list[pd.DataFrame], columns: Sequence[str], order: list[str]) -> pd.DataFrame:
     frames = [f for f in frames if not f.empty]
     if not frames:
         return empty_frame(columns)
     frame = pd.concat(frames, ignore_index=True)
+    if "skill" not in order:
+        return frame.sort_values(order, kind="stable").reset_index(drop=True)
     frame["_skill"] = frame["skill"].map(SKILL_ORDER.index)
     order = [("_skill" if c == "skill" else c) for c in order]
     return frame.sort_values(order, kind="stable").drop(columns="_skill").reset_index(drop=True)
 
 
-def _read_table(path: Path, columns: tuple[str, ...], drop_partial_tail: bool) -> pd.DataFrame:
-    """Read one schema CSV; a missing or empty file has no rows."""
+def _read_table(
+    path: Path, columns: tuple[str, ...], drop_partial_tail: bool, optional: tuple[str, ...] = ()
+) -> pd.DataFrame:
+    """Read one schema CSV; a missing or empty file has no rows. `optional` columns absent from it read as empty."""
     if not path.exists():
         return empty_frame(columns)
     text = path.read_text(encoding="utf-8")
@@ -464,10 +582,20 @@ def _read_table(path: Path, columns: tuple[str, ...], drop_partial_tail: bool) -
         raw = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, na_filter=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
         raise ResultsError(f"{path}: malformed CSV: {str(error).strip()}") from error
-    missing = [c for c in columns if c not in raw.columns]
+    absent = [c for c in optional if c not in raw.columns]
+    if absent and len(absent) < len(optional):
+        raise ResultsError(f"{path}: missing column(s) {absent}; the columns are {list(columns)}")
+    missing = [c for c in columns if c not in raw.columns and c not in absent]
     if missing:
         raise ResultsError(f"{path}: missing column(s) {missing}; the columns are {list(columns)}")
-    return _coerce(raw[list(columns)], columns, path, first_line=2)
+    present = tuple(c for c in columns if c not in absent)
+    frame = _coerce(raw[list(present)], present, path, first_line=2)
+    if "passed" in present and "first_pass_step" in present:
+        _check_passes(frame, path, first_line=2)
+    for column in absent:  # a legacy file: the value is unknown, not zero or "never"
+        frame[column] = pd.Series(pd.NA, index=frame.index, dtype="Int64") if column in _NULLABLE_INT_COLUMNS \
+            else np.nan  # fmt: skip
+    return frame.loc[:, list(columns)]
 
 
 def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_line: int | None) -> pd.DataFrame:
@@ -481,6 +609,10 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
         where = f"line {row + first_line}" if first_line is not None else f"row {row}"
         return ResultsError(f"{path}: {where}: column {column!r} {problem}, got {frame[column].iloc[row]!r}")
 
+    def empty(values: pd.Series) -> pd.Series:
+        blank = values.map(lambda v: isinstance(v, str) and v.strip() == "").astype(bool)
+        return values.isna().astype(bool) | blank
+
     out = pd.DataFrame(index=frame.index)
     for column in columns:
         values = frame[column]
@@ -490,6 +622,13 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
             if bad.any():
                 raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), "must be a non-negative integer")
             out[column] = numbers.astype(np.int64)
+        elif column in _NULLABLE_INT_COLUMNS:
+            blank = empty(values)
+            numbers = pd.to_numeric(values.where(~blank, None), errors="coerce")
+            bad = ~blank & (numbers.isna() | (numbers < 0) | (numbers != np.floor(numbers.fillna(0))))
+            if bad.any():
+                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), "must be a non-negative integer or empty")
+            out[column] = numbers.astype("Int64")
         elif column in _FLOAT_COLUMNS:
             numbers = pd.to_numeric(values, errors="coerce").astype(np.float64)
             bad = ~np.isfinite(numbers) | (numbers < REWARD_MIN - REWARD_SLACK) | (numbers > REWARD_MAX + REWARD_SLACK)
@@ -497,6 +636,17 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
                 raise fail(
                     column, int(np.flatnonzero(bad.to_numpy())[0]), f"must be a number in [{REWARD_MIN}, {REWARD_MAX}]"
                 )
+            out[column] = numbers
+        elif column in _BOUNDED_COLUMNS:
+            low, high, nullable = _BOUNDED_COLUMNS[column]
+            blank = empty(values)
+            numbers = pd.to_numeric(values.where(~blank, None), errors="coerce").astype(np.float64)
+            bad = ~np.isfinite(numbers) | (numbers < low - REWARD_SLACK) | (numbers > high + REWARD_SLACK)
+            if nullable:
+                bad &= ~blank
+            if bad.any():
+                allowed = f"a finite number in [{low}, {high}]" + (" or empty" if nullable else "")
+                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), f"must be {allowed}")
             out[column] = numbers
         elif column == "passed":
             text = values.map(lambda v: str(v).strip().lower())
@@ -506,9 +656,10 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
             out[column] = text.isin(_TRUE).astype(bool)
         else:
             out[column] = values.astype(str)
-    bad_skill = ~out["skill"].isin(SKILL_ORDER)
-    if bad_skill.any():
-        raise fail("skill", int(np.flatnonzero(bad_skill.to_numpy())[0]), f"must be one of {list(SKILL_ORDER)}")
+    if "skill" in out.columns:
+        bad_skill = ~out["skill"].isin(SKILL_ORDER)
+        if bad_skill.any():
+            raise fail("skill", int(np.flatnonzero(bad_skill.to_numpy())[0]), f"must be one of {list(SKILL_ORDER)}")
     if "median" in out.columns:
         order = (out["q1"] <= out["median"]) & (out["median"] <= out["q3"]) & (out["q3"] <= out["max"])
         if not order.all():
@@ -517,6 +668,18 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
             values = ", ".join(f"{c}={float(out[c].iloc[row])!r}" for c in ("q1", "median", "q3", "max"))
             raise ResultsError(f"{path}: {where}: quartiles must satisfy q1 <= median <= q3 <= max, got {values}")
     return out
+
+
+def _check_passes(frame: pd.DataFrame, path: Path, first_line: int | None) -> None:
+    """A skill has a first pass step exactly when it passed in the episode."""
+    bad = frame["passed"].to_numpy(dtype=bool) != frame["first_pass_step"].notna().to_numpy(dtype=bool)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        where = f"line {row + first_line}" if first_line is not None else f"row {row}"
+        raise ResultsError(
+            f"{path}: {where}: passed is {bool(frame['passed'].iloc[row])} but first_pass_step is "
+            f"{frame['first_pass_step'].iloc[row]!r}; a skill has a first pass step exactly when it passed"
+        )
 
 
 def _check_identity(frame: pd.DataFrame, key: RunKey, path: Path) -> None:
@@ -538,8 +701,12 @@ def _check_unique(frame: pd.DataFrame, key: tuple, path: Path) -> None:
 
 
 def _check_header(path: Path, columns: tuple[str, ...]) -> None:
-    with open(path, encoding="utf-8") as handle:
-        header = handle.readline().rstrip("\r\n").split(",")
+    header = _header(path)
+    if columns == EPISODE_COLUMNS and tuple(header) == LEGACY_EPISODE_COLUMNS:
+        raise ResultsError(
+            f"{path}: written before the columns {list(EPISODE_GATED_COLUMNS)} existed; not appending rows of the "
+            "current format to it (move the run folder away and run it again)"
+        )
     if tuple(header) != columns:
         raise ResultsError(f"{path}: header is {header}, expected {list(columns)}; not appending to a foreign file")
 

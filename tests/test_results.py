@@ -16,8 +16,10 @@ import pytest
 
 from repro import results as schema
 from repro.results import (
+    DIAGNOSTIC_COLUMNS,
     EPISODE_COLUMNS,
     EPOCH_COLUMNS,
+    LEGACY_EPISODE_COLUMNS,
     SKILL_ORDER,
     ResultsError,
     RunKey,
@@ -44,16 +46,31 @@ META = {
 def episode_rows(rng: np.random.Generator, episode: int) -> pd.DataFrame:
     """Seeded random rows of one episode (all robots and skills)."""
     rewards = rng.uniform(0, 1, ROBOTS * len(SKILL_ORDER))
+    passed = rewards > 0.5
     return pd.DataFrame(
         {
             "episode": episode,
             "robot": np.repeat(np.arange(ROBOTS), len(SKILL_ORDER)),
             "skill": np.tile(SKILL_ORDER, ROBOTS),
             "max_reward": rewards,
-            "passed": rewards > 0.5,
+            "passed": passed,
             "global_step": (episode + 1) * 96,
+            "max_gated": rewards * rng.uniform(0, 1.5, rewards.size),  # a sum of edge terms may pass 1
+            "first_pass_step": pd.Series(rng.integers(1, 33, rewards.size), dtype="Int64").where(passed, pd.NA),
         }
     )
+
+
+def diagnostic_rows(rng: np.random.Generator, episode: int, first_update: int = 1) -> list[dict]:
+    """Seeded random diagnostics of one episode's epochs (one update each)."""
+    return [
+        {"update": first_update + epoch + episode * EPOCHS, "episode": episode, "epoch": epoch,
+         "global_step": (episode * EPOCHS + epoch + 1) * 32 * ROBOTS, "lr_start": rng.uniform(0, 5e-3),
+         "lr_end": rng.uniform(0, 5e-3), "kl": rng.uniform(0, 2), "action_std": rng.uniform(0.5, 1.5),
+         "entropy": rng.normal(45, 1), "actor_loss": rng.normal(), "value_loss": rng.uniform(0, 3),
+         "clip_fraction": None if epoch == 0 else rng.uniform(0, 1), "explained_variance": rng.uniform(-3, 1)}
+        for epoch in range(EPOCHS)
+    ]  # fmt: skip
 
 
 def epoch_rows(rng: np.random.Generator, episode: int) -> list[dict]:
@@ -74,9 +91,10 @@ def write_episodes(writer: RunWriter, episodes: range, seed: int = 0) -> None:
     """Write whole episodes (epochs first, then the episode rows, as training does)."""
     rng = np.random.default_rng(seed)
     for episode in range(episodes.stop):
-        epochs, rows = epoch_rows(rng, episode), episode_rows(rng, episode)
+        epochs, rows, diagnostics = epoch_rows(rng, episode), episode_rows(rng, episode), diagnostic_rows(rng, episode)
         if episode in episodes:
             writer.append_epochs(epochs)
+            writer.append_diagnostics(diagnostics)
             writer.append_episodes(rows)
 
 
@@ -102,6 +120,9 @@ def test_rows_round_trip_exactly(writer, tmp_path):
     want = rows.sort_values(["robot", "skill"]).reset_index(drop=True)
     np.testing.assert_array_equal(got["max_reward"].to_numpy(), want["max_reward"].to_numpy())
     np.testing.assert_array_equal(got["passed"].to_numpy(), want["passed"].to_numpy())
+    np.testing.assert_array_equal(got["max_gated"].to_numpy(), want["max_gated"].to_numpy())
+    assert got["first_pass_step"].dtype == "Int64" and got["first_pass_step"].isna().any()
+    assert got["first_pass_step"].equals(want["first_pass_step"])
     assert (got["experiment"] == "full").all() and (got["preset"] == "smoke").all() and (got["seed"] == 0).all()
     assert got["episode"].dtype == np.int64 and got["passed"].dtype == bool
     assert len(loaded.epochs) == EPOCHS * len(SKILL_ORDER)
@@ -162,15 +183,18 @@ def test_truncate_then_resume_matches_uninterrupted_run(tmp_path):
     for episode in range(5):
         partial_epochs = epoch_rows(rng, episode)
         episode_rows(rng, episode)
+        diagnostic_rows(rng, episode)
     resumed.append_epochs(partial_epochs[:7])
     with open(resumed.epochs_path, "a") as handle:
         handle.write("full,smoke,0,4,1,kne")
     resumed.truncate(3)
     assert resumed.completed_episodes() == (0, 1, 2)
     assert set(pd.read_csv(resumed.epochs_path)["episode"]) == {0, 1, 2}
+    assert set(pd.read_csv(resumed.diagnostics_path)["episode"]) == {0, 1, 2}
     write_episodes(resumed, range(3, 5))
     assert resumed.episodes_path.read_bytes() == straight.episodes_path.read_bytes()
     assert resumed.epochs_path.read_bytes() == straight.epochs_path.read_bytes()
+    assert resumed.diagnostics_path.read_bytes() == straight.diagnostics_path.read_bytes()
 
 
 def test_append_after_kill_mid_line_starts_a_fresh_line(writer):
@@ -259,7 +283,7 @@ def _corrupt(path: Path, old: str, new: str, count: int = 1) -> None:
 CORRUPTIONS = {
     "malformed CSV": (
         "episodes.csv",
-        lambda p: p.write_text(p.read_text() + "1,2,3,4,5,6,7,8,9,10,11\n"),
+        lambda p: p.write_text(p.read_text() + "1,2,3,4,5,6,7,8,9,10,11,12,13\n"),
         "malformed CSV",
     ),
     "missing column": (
@@ -331,3 +355,96 @@ def test_results_module_is_import_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=os.environ)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_diagnostics_round_trip(writer, tmp_path):
+    """Diagnostics rows load back with their values; an unavailable clip fraction stays empty (NaN)."""
+    rows = diagnostic_rows(np.random.default_rng(11), 0) + diagnostic_rows(np.random.default_rng(12), 1)
+    writer.append_diagnostics(rows)
+    loaded = load_results(tmp_path)
+    assert tuple(loaded.diagnostics.columns) == DIAGNOSTIC_COLUMNS
+    got = loaded.diagnostics
+    want = pd.DataFrame(rows)
+    assert got["update"].tolist() == want["update"].tolist() == list(range(1, 2 * EPOCHS + 1))
+    for column in ("lr_start", "lr_end", "kl", "action_std", "entropy", "actor_loss", "value_loss"):
+        np.testing.assert_array_equal(got[column].to_numpy(), want[column].to_numpy(dtype=float))
+    clip = want["clip_fraction"].to_numpy(dtype=float)
+    np.testing.assert_array_equal(np.isnan(got["clip_fraction"]), np.isnan(clip))
+    assert np.isnan(got["clip_fraction"].iloc[0])
+    assert loaded.select(experiment="full").diagnostics.equals(got) and loaded.select(seed=5).diagnostics.empty
+
+
+@pytest.mark.parametrize(
+    "change, problem",
+    [
+        ({"clip_fraction": 1.5}, "clip_fraction"),
+        ({"lr_end": -1e-3}, "lr_end"),
+        ({"action_std": float("nan")}, "action_std"),
+        ({"update": 1}, "duplicate row"),
+    ],
+)
+def test_diagnostics_reject_bad_values(writer, change, problem):
+    """A diagnostics row out of its range, not a number or duplicating an update is refused, naming the column."""
+    rows = diagnostic_rows(np.random.default_rng(13), 0)
+    rows[1].update(change)
+    with pytest.raises(ResultsError, match=problem):
+        writer.append_diagnostics(rows)
+    assert not writer.diagnostics_path.exists()
+
+
+def test_first_pass_step_must_match_passed(writer):
+    """A passed skill needs its first pass step and a skill not passed must have none."""
+    rows = episode_rows(np.random.default_rng(14), 0)
+    flipped = rows.copy()
+    flipped["passed"] = ~flipped["passed"]
+    with pytest.raises(ResultsError, match="first pass step exactly when it passed"):
+        writer.append_episodes(flipped)
+    bad = rows.copy()
+    bad.loc[bad["passed"].idxmax(), "first_pass_step"] = -3
+    with pytest.raises(ResultsError, match="first_pass_step"):
+        writer.append_episodes(bad)
+
+
+def write_legacy_run(tmp_path: Path) -> RunWriter:
+    """A run whose episodes.csv has only the columns written before gated rewards and pass steps existed."""
+    old = RunWriter(tmp_path, "full", "smoke", 0)
+    old.write_run(META | {"status": "finished"})
+    rows = episode_rows(np.random.default_rng(15), 0).assign(experiment="full", preset="smoke", seed=0)
+    old.episodes_path.write_text(rows.loc[:, list(LEGACY_EPISODE_COLUMNS)].to_csv(index=False))
+    old.append_epochs(epoch_rows(np.random.default_rng(16), 0))
+    return old
+
+
+def test_legacy_episodes_load_with_unknown_gated_columns(tmp_path):
+    """An episodes.csv from before max_gated / first_pass_step loads: those read as unknown and the run is named."""
+    write_legacy_run(tmp_path)
+    loaded = load_results(tmp_path)
+    assert loaded.legacy_runs == frozenset({RunKey("full", "smoke", 0)})
+    assert tuple(loaded.episodes.columns) == EPISODE_COLUMNS and len(loaded.episodes) == ROBOTS * len(SKILL_ORDER)
+    assert loaded.episodes["max_gated"].isna().all() and loaded.episodes["first_pass_step"].isna().all()
+    assert loaded.episodes["passed"].any() and loaded.diagnostics.empty
+    assert loaded.select(experiment="full").legacy_runs == loaded.legacy_runs
+    assert not loaded.select(experiment="no-cpg").legacy_runs
+
+
+def test_legacy_episodes_are_not_continued_in_the_new_format(tmp_path):
+    """Appending to or resuming a legacy episodes.csv is refused (no mixed formats); starting over works."""
+    old = write_legacy_run(tmp_path)
+    before = old.episodes_path.read_bytes()
+    with pytest.raises(ResultsError, match="written before the columns"):
+        old.append_episodes(episode_rows(np.random.default_rng(17), 1))
+    with pytest.raises(ResultsError, match="move the run folder away"):
+        old.truncate(1)
+    assert old.episodes_path.read_bytes() == before
+    old.truncate(0)
+    write_episodes(old, range(2))
+    assert not load_results(tmp_path).legacy_runs
+
+
+def test_committed_results_still_load():
+    """The results committed under results/ (made by real runs, some before the new columns) pass validation."""
+    root = Path(__file__).resolve().parents[1] / "results"
+    if not root.is_dir():
+        pytest.skip("no committed results")
+    loaded = validate(root)
+    assert not loaded.episodes.empty and set(loaded.legacy_runs) <= set(loaded.runs)

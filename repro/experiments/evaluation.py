@@ -1,4 +1,8 @@
-"""Deployment tests: play a trained checkpoint with a switch turned off at deployment only (paper, "Testing")."""
+"""Deployment tests: play a trained checkpoint with a switch turned off at deployment only (paper, "Testing").
+
+`deploy-full` plays the same checkpoint the same way with nothing removed: the control the other two are divided
+by, so a ratio measures the removed switch, not the switch from sampled (training) to mean (deployed) actions.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ import numpy as np
 import torch
 
 from repro.experiments.presets import Preset
-from repro.experiments.recording import EpisodeRecorder
+from repro.experiments.recording import EpisodeRecorder, structure_passing_scores
 from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.training import RunSpec, env_config, latest_checkpoint, rl_games_params, run_metadata
 
@@ -56,7 +60,6 @@ def evaluate(spec: RunSpec, progress: bool = True, checkpoint: Path | None = Non
     Writes episodes.csv / epochs.csv / run.json in the training format, for `preset.eval_episodes` episodes.
     """
     from repro.envs.vector import VectorEnv
-    from repro.rewards.skills import PASSING_SCORES
 
     experiment = spec.experiment
     if not experiment.is_deployment:
@@ -72,7 +75,8 @@ def evaluate(spec: RunSpec, progress: bool = True, checkpoint: Path | None = Non
     writer.write_run(run_metadata(spec, {"checkpoint": str(checkpoint), "env": config}, "running"))
     player = load_policy(trained, checkpoint)
     recorder = EpisodeRecorder(writer, preset.num_robots, preset.episode_steps, preset.horizon_length,
-                               PASSING_SCORES, preset.episodes, progress=progress)  # fmt: skip
+                               structure_passing_scores(experiment.reward), preset.episodes,
+                               progress=progress)  # fmt: skip
     start = time.perf_counter()
     with VectorEnv(preset.num_robots, preset.num_workers, config, experiment.reward, seed=spec.seed + 10_000,
                    backend=spec.backend, ray_address=spec.ray_address) as env:  # fmt: skip
@@ -81,7 +85,7 @@ def evaluate(spec: RunSpec, progress: bool = True, checkpoint: Path | None = Non
             with torch.no_grad():
                 action = player.get_action(torch.from_numpy(obs), is_deterministic=True)
             obs, _, _, _, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
-            recorder.record(info["skill_rewards"])
+            recorder.record(info["skill_rewards"], info["reward_terms"])
     recorder.close()
     meta = writer.read_run()
     meta.update(status="finished", wall_time=time.perf_counter() - start,

@@ -25,6 +25,9 @@ class Experiment:
     cpg: bool = True
     clamp: bool = True
     evaluates: str | None = None  # deployment: the training experiment whose checkpoint is played
+    # False: the initial policy is played by the training loop with the learning rate at 0 and the normalizers
+    # frozen, so rollouts, action sampling and recording are exactly training's (the untrained floor).
+    updates: bool = True
 
     @property
     def is_deployment(self) -> bool:
@@ -69,6 +72,10 @@ for _experiment in (
     Experiment("no-ego", "world-frame observation instead of ego-centric", ("ablation",), ego_centric=False),
     Experiment("no-cpg", "no CPG signals while training (observation slot zeroed)", ("ablation",), cpg=False),
     Experiment("no-clamp", "full torque from the first step (no action clamping)", ("ablation",), clamp=False),
+    Experiment("untrained", "the initial policy played with training's action sampling and no updates (the floor)",
+               ("control",), updates=False),  # fmt: skip
+    Experiment("deploy-full", "the trained full policy deployed with nothing removed (the deployment control)",
+               ("deploy", "control"), evaluates="full"),  # fmt: skip
     Experiment("deploy-no-cpg", "the trained full policy deployed with the CPG signals removed", ("deploy",),
                cpg=False, evaluates="full"),  # fmt: skip
     Experiment("deploy-no-clamp", "the trained full policy deployed without action clamping", ("deploy",),

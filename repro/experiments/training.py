@@ -20,7 +20,7 @@ from rl_games.common.algo_observer import AlgoObserver
 from repro.envs.icub_env import EnvConfig
 from repro.envs.simulation import SimulationConfig
 from repro.experiments.presets import Preset
-from repro.experiments.recording import EpisodeRecorder
+from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder, structure_passing_scores
 from repro.experiments.registry import Experiment
 from repro.results import RunWriter, run_dir
 
@@ -135,8 +135,9 @@ def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
             "reward_shaper": {"scale_value": ppo.reward_scale},
             "gamma": preset.gamma,
             "tau": ppo.tau,
-            "learning_rate": preset.learning_rate,
-            "lr_schedule": ppo.lr_schedule,
+            # An experiment without updates (untrained) runs the same rollouts and update code with a zero rate.
+            "learning_rate": preset.learning_rate if spec.experiment.updates else 0.0,
+            "lr_schedule": ppo.lr_schedule if spec.experiment.updates else None,
             "kl_threshold": ppo.kl_threshold,
             "score_to_win": float("inf"),  # HumanoidPPO stops at 20000; a developmental run always runs its episodes
             "max_epochs": preset.max_epochs,
@@ -234,9 +235,15 @@ class TrainingObserver(AlgoObserver):
         self.ended_in_epoch: int | None = None
         self.resumed = start_episode > 0
         self.algo = None
+        preset = spec.preset
+        self.diagnostics = DiagnosticsRecorder(spec.writer, preset.num_robots, preset.episode_steps,
+                                               preset.horizon_length, preset.episodes, start_episode)  # fmt: skip
 
     def after_init(self, algo):
         self.algo = algo
+        self.diagnostics.attach(algo)
+        if not self.spec.experiment.updates:
+            freeze_normalizers(algo.model)
         seed_everything(episode_seed(self.spec.seed, self.start_episode))  # last RNG use before the first rollout
 
     def process_infos(self, infos, done_indices):
@@ -244,11 +251,13 @@ class TrainingObserver(AlgoObserver):
             self.algo.last_lr = self.algo.optimizer.param_groups[0]["lr"]
             self.resumed = False
         skills = {k: _numpy(v) for k, v in infos["skill_rewards"].items()}
-        ended = self.recorder.record(skills)
+        terms = {k: _numpy(v) for k, v in infos["reward_terms"].items()}
+        ended = self.recorder.record(skills, terms)
         if ended is not None:
             self.ended_in_epoch = ended
 
     def after_print_stats(self, frame, epoch_num, total_time):
+        self.diagnostics.epoch_done(self.algo, epoch_num)
         writer = getattr(self.algo, "writer", None)
         if writer is not None:
             for skill, best in zip(self.recorder.skills, self.recorder.best, strict=True):
@@ -267,6 +276,14 @@ class TrainingObserver(AlgoObserver):
         seed_everything(episode_seed(self.spec.seed, next_episode))
 
 
+def freeze_normalizers(model: torch.nn.Module) -> None:
+    """Keep the input and value normalizers at their initial statistics (they update whenever in train mode)."""
+    for module in model.modules():  # rl_games' RunningMeanStd, TorchScript-compiled: found by its buffers
+        if {"running_mean", "running_var", "count"} <= {name for name, _ in module.named_buffers(recurse=False)}:
+            module.eval()
+            module.train = lambda mode=True, module=module: module  # rl_games switches modes every epoch
+
+
 def _numpy(value) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         return value.detach().cpu().numpy()
@@ -282,8 +299,6 @@ def train(spec: RunSpec, resume: bool = False, progress: bool = True) -> dict[st
     from rl_games.torch_runner import Runner
 
     import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
-    from repro.rewards.skills import PASSING_SCORES
-
     if spec.experiment.is_deployment:
         raise ValueError(f"{spec.experiment.name!r} is a deployment experiment: evaluate it, do not train it")
     writer = spec.writer
@@ -305,7 +320,8 @@ def train(spec: RunSpec, resume: bool = False, progress: bool = True) -> dict[st
     params = rl_games_params(spec, start_episode)
     writer.write_run(run_metadata(spec, params, "running", episodes_done=start_episode, started=time.time()))
     recorder = EpisodeRecorder(writer, spec.preset.num_robots, spec.preset.episode_steps,
-                               spec.preset.horizon_length, PASSING_SCORES, spec.preset.episodes,
+                               spec.preset.horizon_length, structure_passing_scores(spec.experiment.reward),
+                               spec.preset.episodes,
                                start_episode=start_episode, progress=progress)  # fmt: skip
     observer = TrainingObserver(spec, recorder, start_episode)
     runner = Runner(algo_observer=observer)

@@ -10,8 +10,8 @@ from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_pr
 from repro.experiments.registry import EXPERIMENTS, Experiment, Registry
 from repro.experiments.training import RunSpec, rl_games_params
 
-TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp"]
-DEPLOYMENT = ["deploy-no-cpg", "deploy-no-clamp"]
+TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp", "untrained"]
+DEPLOYMENT = ["deploy-full", "deploy-no-cpg", "deploy-no-clamp"]
 
 
 def test_paper_preset_resolves_to_the_papers_numbers(tmp_path):
@@ -64,6 +64,20 @@ def test_registry_holds_every_experiment_of_the_paper():
     assert [e.name for e in EXPERIMENTS.deployment] == DEPLOYMENT
     assert all(e.evaluates == "full" for e in EXPERIMENTS.deployment)
     assert [e.name for e in EXPERIMENTS.tagged("reward-structure")] == ["single", "sum", "linear", "tree"]
+    assert [e.name for e in EXPERIMENTS.tagged("control")] == ["untrained", "deploy-full"]
+    full, control = EXPERIMENTS["full"], EXPERIMENTS["deploy-full"]
+    assert (control.ego_centric, control.cpg, control.clamp, control.reward) == (True, True, True, full.reward)
+
+
+def test_untrained_runs_training_with_a_zero_fixed_learning_rate(tmp_path):
+    """untrained resolves to full's rl_games config except a learning rate of 0 with no schedule."""
+    full = rl_games_params(RunSpec(EXPERIMENTS["full"], CPU, seed=1, results_dir=tmp_path))["config"]
+    untrained = rl_games_params(RunSpec(EXPERIMENTS["untrained"], CPU, seed=1, results_dir=tmp_path))["config"]
+    assert (full["learning_rate"], full["lr_schedule"]) == (5e-3, "adaptive")
+    assert (untrained["learning_rate"], untrained["lr_schedule"]) == (0.0, None)
+    different = {k for k in full if full[k] != untrained[k]}
+    assert different == {"learning_rate", "lr_schedule", "name", "full_experiment_name", "train_dir"}
+    assert full["env_config"]["env_config"] == untrained["env_config"]["env_config"]
 
 
 def test_registry_refuses_duplicates_and_names_valid_experiments():

@@ -22,6 +22,8 @@ def results_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("results")
     rng = np.random.default_rng(20240601)
     for name in FIXTURE_EXPERIMENTS:
-        episodes = FIXTURE_DEPLOY_EPISODES if name.startswith("deploy-") else FIXTURE_EPISODES
-        fake_run(RunWriter(root, name, "smoke", 0), rng, episodes, FIXTURE_ROBOTS, FIXTURE_EPOCHS)
+        deployed = name.startswith("deploy-")
+        episodes = FIXTURE_DEPLOY_EPISODES if deployed else FIXTURE_EPISODES
+        fake_run(RunWriter(root, name, "smoke", 0), rng, episodes, FIXTURE_ROBOTS, FIXTURE_EPOCHS,
+                 diagnostics=not deployed)  # fmt: skip
     return root

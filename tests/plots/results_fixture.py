@@ -11,12 +11,17 @@ FIXTURE_ROBOTS = 5
 FIXTURE_EPISODES = 12
 FIXTURE_EPOCHS = 9
 FIXTURE_PASSING_SCORE = 0.5  # the fixture's own threshold for its `passed` flags
-FIXTURE_EXPERIMENTS = ("full", "single", "linear", "no-cpg", "deploy-no-cpg", "deploy-no-clamp")
+FIXTURE_EXPERIMENTS = ("full", "single", "linear", "no-cpg", "untrained", "deploy-full", "deploy-no-cpg",
+                       "deploy-no-clamp")  # fmt: skip
 FIXTURE_DEPLOY_EPISODES = 2
 HUMP_FLOOR = 0.2  # fraction of the peak reward level at the first and last episodes
 
 
-def fake_run(writer: RunWriter, rng: np.random.Generator, episodes: int, robots: int, epochs: int) -> None:
+FIXTURE_EPISODE_STEPS = 64  # the window the fixture's first pass steps fall in
+
+
+def fake_run(writer: RunWriter, rng: np.random.Generator, episodes: int, robots: int, epochs: int,
+             diagnostics: bool = True) -> None:  # fmt: skip
     """Write one run: per-robot epoch means are random, episode maxima and epoch quartiles derive from them."""
     writer.write_run(
         {
@@ -57,6 +62,10 @@ def fake_run(writer: RunWriter, rng: np.random.Generator, episodes: int, robots:
         step += epochs * robots
         maxima = means.max(axis=0) * rng.uniform(1.0, 1.2, size=(robots, len(SKILL_ORDER)))
         maxima = np.minimum(maxima, 1.0)
+        passed = maxima.ravel() >= FIXTURE_PASSING_SCORE
+        # Gated maxima below the raw ones (a child earns only after its parent passed); pass steps in the window.
+        gated = maxima.ravel() * rng.uniform(0.0, 1.0, size=maxima.size)
+        first = pd.Series(rng.integers(1, FIXTURE_EPISODE_STEPS + 1, size=maxima.size), dtype="Int64")
         writer.append_episodes(
             pd.DataFrame(
                 {
@@ -64,9 +73,23 @@ def fake_run(writer: RunWriter, rng: np.random.Generator, episodes: int, robots:
                     "robot": np.repeat(np.arange(robots), len(SKILL_ORDER)),
                     "skill": np.tile(SKILL_ORDER, robots),
                     "max_reward": maxima.ravel(),
-                    "passed": maxima.ravel() >= FIXTURE_PASSING_SCORE,
+                    "passed": passed,
                     "global_step": step,
+                    "max_gated": gated,
+                    "first_pass_step": first.where(passed, pd.NA),
                 }
             )
         )
+        if diagnostics:
+            writer.append_diagnostics(
+                [
+                    {"update": episode * epochs + epoch + 1, "episode": episode, "epoch": epoch,
+                     "global_step": (episode * epochs + epoch + 1) * robots, "lr_start": 5e-3 / (1 + episode),
+                     "lr_end": 5e-3 / (1.5 + episode), "kl": rng.uniform(0, 0.02), "action_std": 1 - 0.01 * episode,
+                     "entropy": 45.0 - 0.1 * episode, "actor_loss": rng.normal(0, 0.05),
+                     "value_loss": rng.uniform(0.01, 1.0), "clip_fraction": rng.uniform(0, 0.5),
+                     "explained_variance": rng.uniform(-1, 1)}
+                    for epoch in range(epochs)
+                ]
+            )  # fmt: skip
     writer.update_run(status="finished", wall_time=1.0, steps_per_second=float(step))
