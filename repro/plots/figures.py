@@ -58,6 +58,22 @@ TRAINING_FILE = "training_{experiment}.png"
 ABLATION_FILE = "ablation_structures.png"
 DEPLOYMENT_FILE = "deployment.png"
 ACQUISITION_FILE = "skill_acquisition.md"
+SUCCESS_FILE = "success_rates.md"
+DIAGNOSTICS_FILE = "diagnostics_{experiment}_seed{seed}.png"
+
+# The two controls (registry: tag "control"), kept here beside the groupings imported from repro.plots.
+UNTRAINED = "untrained"  # the initial policy played with no updates: the floor of every training figure
+DEPLOY_CONTROL = "deploy-full"  # the trained policy deployed with nothing removed: the ratios' denominator
+TRAINING = tuple(dict.fromkeys([*TRAINING_EXPERIMENTS, UNTRAINED]))
+DEPLOYMENTS = tuple(dict.fromkeys([DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS]))
+TITLES = {
+    UNTRAINED: "the initial policy, sampled actions, no updates (the floor)",
+    DEPLOY_CONTROL: "trained full model deployed with nothing removed (the control)",
+    **EXPERIMENT_TITLES,
+}
+COLOURS = {UNTRAINED: "#7f7f7f", DEPLOY_CONTROL: "#000000", **EXPERIMENT_COLOURS}
+FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.1, "alpha": 0.9}
+FLOOR_LABEL = "untrained median (floor)"
 
 
 def _axes(ax: Axes | None) -> Axes:
@@ -69,6 +85,15 @@ def _no_data(ax: Axes, message: str) -> Axes:
     return ax
 
 
+def _floor(ax: Axes, levels: pd.Series | None) -> None:
+    """The untrained floor: one dashed horizontal line per skill (gid `floor:<skill>`) and one legend entry."""
+    if levels is None or levels.empty:
+        return
+    for skill, level in levels.items():
+        ax.axhline(level, color=SKILL_COLOURS[skill], gid=f"floor:{skill}", label="_nolegend_", **FLOOR_STYLE)
+    ax.plot([], [], color="0.3", label=FLOOR_LABEL, gid="floor", **FLOOR_STYLE)
+
+
 def _curve(ax: Axes, x, rows: pd.DataFrame, colour: str, label: str, gid: str) -> None:
     """Median line with the first-to-third quartile band; gid tags both so tests and readers can find them."""
     marker = "o" if len(rows) <= MARKER_MAX_POINTS else None
@@ -76,36 +101,71 @@ def _curve(ax: Axes, x, rows: pd.DataFrame, colour: str, label: str, gid: str) -
     ax.plot(x, rows["median"], color=colour, label=label, gid=gid, marker=marker, markersize=3)
 
 
-def plot_max_reward(data: pd.DataFrame, ax: Axes | None = None, episodes: tuple[int, int] | None = None) -> Axes:
+def plot_max_reward(data: pd.DataFrame, ax: Axes | None = None, episodes: tuple[int, int] | None = None,
+                    floor: pd.Series | None = None, ylabel: str = "max raw skill reward",
+                    empty: str = "no complete episode yet") -> Axes:  # fmt: skip
     """Each skill's maximum reward per episode: median across robots, first-to-third quartile shaded.
 
     Args:
-        data: `stats.episode_quartiles` rows of one experiment.
+        data: `stats.episode_quartiles` rows of one experiment (raw or gated).
         ax: Axes to draw on (a new one when None).
         episodes: Inclusive (first, last) episode window; all episodes when None.
+        floor: The untrained experiment's level per skill (`stats.floor_levels`), drawn dashed; none when None.
+        ylabel: The y-axis label (says raw or gated).
+        empty: What the panel says without rows.
 
     Returns:
         The Axes.
     """
-    return _skill_curves(data, ax, "episode", episodes, "max raw skill reward", "no complete episode yet")
+    return _skill_curves(data, ax, "episode", episodes, ylabel, empty, floor)
 
 
-def plot_progression(data: pd.DataFrame, ax: Axes | None = None, epochs: tuple[int, int] | None = None) -> Axes:
+def plot_progression(data: pd.DataFrame, ax: Axes | None = None, epochs: tuple[int, int] | None = None,
+                     floor: pd.Series | None = None) -> Axes:  # fmt: skip
     """Reward progression within one episode, per epoch: median across robots, quartiles shaded.
 
     Args:
         data: `stats.epoch_progression` rows (one episode of one run).
         ax: Axes to draw on (a new one when None).
         epochs: Inclusive (first, last) epoch window; all epochs when None.
+        floor: The untrained experiment's typical epoch median per skill, drawn dashed; none when None.
 
     Returns:
         The Axes.
     """
-    return _skill_curves(data, ax, "epoch", epochs, "epoch-mean raw skill reward", "no epoch rows")
+    return _skill_curves(data, ax, "epoch", epochs, "epoch-mean raw skill reward", "no epoch rows", floor)
+
+
+def plot_pass_fraction(data: pd.DataFrame, ax: Axes | None = None, floor: pd.Series | None = None) -> Axes:
+    """Fraction of robots passing each skill per episode (the run's own passing scores), with the untrained floor.
+
+    Args:
+        data: `stats.pass_fractions` rows of one experiment.
+        ax: Axes to draw on (a new one when None).
+        floor: The untrained experiment's pass fraction per skill; none when None.
+
+    Returns:
+        The Axes.
+    """
+    ax = _axes(ax)
+    for skill in SKILL_ORDER:
+        rows = data.loc[data["skill"] == skill].sort_values("episode")
+        if not rows.empty:
+            marker = "o" if len(rows) <= MARKER_MAX_POINTS else None
+            ax.plot(rows["episode"], rows["fraction"], color=SKILL_COLOURS[skill], label=SKILL_LABELS[skill],
+                    gid=skill, marker=marker, markersize=3)  # fmt: skip
+    if data.empty:
+        _no_data(ax, "no complete episode yet")
+    _floor(ax, floor)
+    ax.set_ylim(-0.02, 1.02)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("episode")
+    ax.set_ylabel("fraction of robots passing")
+    return ax
 
 
 def _skill_curves(data: pd.DataFrame, ax: Axes | None, x: str, window: tuple[int, int] | None, ylabel: str,
-                  empty: str) -> Axes:  # fmt: skip
+                  empty: str, floor: pd.Series | None = None) -> Axes:  # fmt: skip
     """One median line with a quartile band per skill against column `x`, optionally within an inclusive window."""
     ax = _axes(ax)
     if window is not None:
@@ -116,9 +176,11 @@ def _skill_curves(data: pd.DataFrame, ax: Axes | None, x: str, window: tuple[int
             _curve(ax, rows[x].to_numpy(), rows, SKILL_COLOURS[skill], SKILL_LABELS[skill], skill)
     if data.empty:
         _no_data(ax, empty)
+    _floor(ax, floor)
     if window is not None:
         ax.set_xlim(*window)
-    ax.set_ylim(*REWARD_LIMITS)
+    top = float(data["q3"].max()) * 1.02 if not data.empty else 0.0  # gated sums over several edges may pass 1
+    ax.set_ylim(REWARD_LIMITS[0], max(REWARD_LIMITS[1], top))
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel(x)
     ax.set_ylabel(ylabel)
@@ -142,7 +204,7 @@ def plot_skill_comparison(data: pd.DataFrame, ax: Axes | None = None, skill: str
     rows = data.loc[data["skill"] == skill]
     for experiment in _experiment_order(rows["experiment"]):
         curve = rows.loc[rows["experiment"] == experiment].sort_values("episode")
-        colour = EXPERIMENT_COLOURS.get(experiment, "0.5")
+        colour = COLOURS.get(experiment, "0.5")
         _curve(ax, curve["episode"].to_numpy(), curve, colour, experiment, experiment)
     if rows.empty:
         _no_data(ax, "no complete episode yet")
@@ -171,7 +233,7 @@ def plot_deployment_ratio(data: Mapping[str, pd.DataFrame], ax: Axes | None = No
     for i, name in enumerate(names):
         ratio = data[name]["ratio"].reindex(SKILL_ORDER).to_numpy(dtype=float)
         offset = positions + (i - (len(names) - 1) / 2) * width
-        ax.bar(offset, ratio, width, color=EXPERIMENT_COLOURS.get(name, "0.5"), label=name, gid=name)
+        ax.bar(offset, ratio, width, color=COLOURS.get(name, "0.5"), label=name, gid=name)
         for x, value in zip(offset, ratio, strict=True):
             if not np.isfinite(value):
                 ax.text(x, 0.02, "n/a", ha="center", va="bottom", fontsize=7, rotation=90, color="0.4")
@@ -182,7 +244,7 @@ def plot_deployment_ratio(data: Mapping[str, pd.DataFrame], ax: Axes | None = No
         ax.plot([], [], marker="*", color="k", linestyle="none", label="paper (no clamping)")
     ax.axhline(1.0, color="0.5", linewidth=0.8, linestyle="--")
     ax.set_xticks(positions, [SKILL_LABELS[s] for s in SKILL_ORDER])
-    ax.set_ylabel("deployed / trained\nmedian max reward")
+    ax.set_ylabel("deployed / control\nmedian max reward")
     ax.legend(fontsize=8, loc="best")
     return ax
 
@@ -193,11 +255,34 @@ def _legend(fig: Figure, ax: Axes) -> None:
         fig.legend(handles, labels, loc="outside lower center", ncol=len(handles), fontsize=9)
 
 
-def training_figure(results: Results, experiment: str) -> Figure:
-    """The paper's four-panel training figure for one experiment (e.g. Fig. training_all for `full`).
+def untrained_floor(results: Results, experiment: str) -> dict[str, pd.Series] | None:
+    """The untrained experiment's levels at the presets `experiment` has runs at, or None (no such run, or it is
+    the untrained experiment itself).
 
-    (a) maximum reward per episode over all episodes; (b) reward progression within the best episode, per
-    epoch; (c) (a) for episodes 0-10; (d) (b) magnified around the stand-up.
+    Returns:
+        Series by skill for `max_reward`, `max_gated` and `passed` (episode rows) and `median` (epoch rows).
+    """
+    presets = {k.preset for k in results.runs if k.experiment == experiment}
+    if experiment == UNTRAINED or not presets:
+        return None
+    floor = results.select(experiment=UNTRAINED)
+    episodes = floor.episodes.loc[floor.episodes["preset"].isin(presets)]
+    epochs = floor.epochs.loc[floor.epochs["preset"].isin(presets)]
+    if episodes.empty and epochs.empty:
+        return None
+    levels = {v: stats.floor_levels(episodes, v) for v in ("max_reward", "max_gated", "passed")}
+    levels["median"] = stats.floor_levels(epochs, "median")
+    return levels
+
+
+def training_figure(results: Results, experiment: str) -> Figure:
+    """The paper's four-panel training figure for one experiment (e.g. Fig. training_all for `full`), and two more.
+
+    (a) maximum raw reward per episode over all episodes; (b) reward progression within the best episode, per
+    epoch; (c) (a) for episodes 0-10; (d) (b) magnified around the stand-up; (e) maximum gated reward per episode
+    (what each skill earned under the reward structure: advanced skills only once a preceding one passed, as the
+    paper's curves show); (f) fraction of robots passing each skill per episode. Where an `untrained` run exists
+    at the same preset its median is drawn dashed in every panel: a skill is learned only above that floor.
 
     Args:
         results: Results of one preset (see `main`); other experiments are ignored.
@@ -212,17 +297,19 @@ def training_figure(results: Results, experiment: str) -> Figure:
     data = results.select(experiment=experiment)
     if data.episodes.empty and data.epochs.empty:
         raise ResultsError(f"{results.root}: no rows for experiment {experiment!r} yet")
+    floor = untrained_floor(results, experiment) or {}
     quartiles = stats.episode_quartiles(data.episodes)
+    gated = stats.episode_quartiles(data.episodes, "max_gated")
     chosen = stats.best_episode(data.episodes, data.epochs)
     in_progress = chosen is None and not data.epochs.empty
     if in_progress:  # no complete episode has epoch rows yet: show the episode being played
         chosen = stats.last_episode(data.epochs)
 
-    fig = Figure(figsize=(2 * PANEL_SIZE[0], 2 * PANEL_SIZE[1] + 0.8), layout="constrained")
-    (ax_a, ax_b), (ax_c, ax_d) = fig.subplots(2, 2)
-    plot_max_reward(quartiles, ax_a)
+    fig = Figure(figsize=(2 * PANEL_SIZE[0], 3 * PANEL_SIZE[1] + 0.9), layout="constrained")
+    (ax_a, ax_b), (ax_c, ax_d), (ax_e, ax_f) = fig.subplots(3, 2)
+    plot_max_reward(quartiles, ax_a, floor=floor.get("max_reward"))
     ax_a.set_title("(a) Maximum reward over all episodes")
-    plot_max_reward(quartiles, ax_c, episodes=(0, FIRST_EPISODES))
+    plot_max_reward(quartiles, ax_c, episodes=(0, FIRST_EPISODES), floor=floor.get("max_reward"))
     ax_c.set_title(f"(c) Maximum reward, episodes 0-{FIRST_EPISODES}")
     if chosen is None:
         for ax, name in ((ax_b, "(b)"), (ax_d, "(d)")):
@@ -233,12 +320,25 @@ def training_figure(results: Results, experiment: str) -> Figure:
         progression = stats.epoch_progression(data.epochs, seed, episode)
         window = stats.standup_window(progression)
         which = "in progress" if in_progress else "best"
-        plot_progression(progression, ax_b)
+        plot_progression(progression, ax_b, floor=floor.get("median"))
         ax_b.set_title(f"(b) Reward progression within episode {episode} ({which}, seed {seed})")
-        plot_progression(progression, ax_d, epochs=window)
+        plot_progression(progression, ax_d, epochs=window, floor=floor.get("median"))
         ax_d.set_title(f"(d) Episode {episode} magnified, epochs {window[0]}-{window[1]}")
-    title = EXPERIMENT_TITLES.get(experiment, experiment)
-    fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(data.runs)}; shaded: first to third quartile")
+    stale = sorted(k.seed for k in data.legacy_runs)
+    missing = "not recorded: episodes.csv predates gated rewards" if stale else "no complete episode yet"
+    plot_max_reward(gated, ax_e, floor=floor.get("max_gated"), ylabel="max gated skill reward", empty=missing)
+    ax_e.set_title("(e) Maximum gated reward over all episodes")
+    plot_pass_fraction(stats.pass_fractions(data.episodes), ax_f, floor=floor.get("passed"))
+    ax_f.set_title("(f) Fraction of robots passing each skill")
+    title = TITLES.get(experiment, experiment)
+    notes = ["shaded: first to third quartile"]
+    if floor:
+        notes.append("dashed: untrained median (floor)")
+    elif experiment != UNTRAINED:
+        notes.append("no untrained floor at this preset")
+    if stale:
+        notes.append(f"seed(s) {','.join(map(str, stale))}: old episodes.csv (no gated rewards, no pass steps)")
+    fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(data.runs)}; {'; '.join(notes)}")
     _legend(fig, ax_a if not quartiles.empty else ax_b)
     return fig
 
@@ -276,11 +376,13 @@ def ablation_figure(results: Results) -> Figure:
 
 
 def deployment_figure(results: Results) -> Figure:
-    """Deployment tests (paper Fig. all_testing): full vs deploy-no-cpg vs deploy-no-clamp.
+    """Deployment tests (paper Fig. all_testing): full vs deploy-full vs deploy-no-cpg vs deploy-no-clamp.
 
-    Top row: reward progression within the last episode of each (full's last training episode is the policy
-    the deployment tests start from). Bottom: the ratio of the deployed median maximum reward (all deployment
-    episodes pooled) to full's in its last episode, per skill, with the paper's reported ratios.
+    Top row: reward progression within the last episode of each (full's last training episode is the policy the
+    deployment tests start from). Bottom: the ratio of each deployment test's median maximum reward (all its
+    episodes pooled) to the control's, per skill, with the paper's reported ratios. The control is `deploy-full`
+    (the same checkpoint played the same way with nothing removed); without it, full's last training episode is
+    used and the title says so (that ratio also contains the change from sampled to mean actions).
 
     Args:
         results: Results of one preset.
@@ -289,23 +391,28 @@ def deployment_figure(results: Results) -> Figure:
         The figure.
 
     Raises:
-        ResultsError: `full` has no complete episode or no deployment test has results.
+        ResultsError: Neither `full` nor `deploy-full` has complete episodes, or no deployment test has results.
     """
     present = set(results.episodes["experiment"])
-    deployed = [n for n in DEPLOYMENT_EXPERIMENTS if n in present]
-    if REFERENCE_EXPERIMENT not in present or not deployed:
+    tests = [n for n in DEPLOYMENTS if n != DEPLOY_CONTROL and n in present]
+    control = DEPLOY_CONTROL in present
+    if not tests or not (control or REFERENCE_EXPERIMENT in present):
         raise ResultsError(
-            f"{results.root}: the deployment figure needs complete episodes of {REFERENCE_EXPERIMENT} and of at "
-            f"least one of {list(DEPLOYMENT_EXPERIMENTS)}"
+            f"{results.root}: the deployment figure needs complete episodes of {DEPLOY_CONTROL} (or, failing that, "
+            f"{REFERENCE_EXPERIMENT}) and of at least one of {[n for n in DEPLOYMENTS if n != DEPLOY_CONTROL]}"
         )
-    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.8), layout="constrained")
-    grid = fig.add_gridspec(2, 3)
+    shown = (REFERENCE_EXPERIMENT, *DEPLOYMENTS)
+    fig = Figure(figsize=(len(shown) * PANEL_SIZE[0] * 0.75, 2 * PANEL_SIZE[1] + 0.8), layout="constrained")
+    grid = fig.add_gridspec(2, len(shown))
     top = [fig.add_subplot(grid[0, 0])]
-    top += [fig.add_subplot(grid[0, i], sharex=top[0], sharey=top[0]) for i in (1, 2)]
+    top += [fig.add_subplot(grid[0, i], sharex=top[0], sharey=top[0]) for i in range(1, len(shown))]
+    if control:
+        reference, described = results.select(experiment=DEPLOY_CONTROL).episodes, f"{DEPLOY_CONTROL} (control)"
+    else:
+        reference = _last_episodes(results.select(experiment=REFERENCE_EXPERIMENT).episodes)
+        described = f"{REFERENCE_EXPERIMENT}'s last training episode (no {DEPLOY_CONTROL} run: sampled actions)"
     ratios = {}
-    reference = results.select(experiment=REFERENCE_EXPERIMENT)
-    ref_rows = _last_episodes(reference.episodes)
-    for ax, name in zip(top, (REFERENCE_EXPERIMENT, *DEPLOYMENT_EXPERIMENTS), strict=True):
+    for ax, name in zip(top, shown, strict=True):
         data = results.select(experiment=name)
         chosen = stats.last_episode(data.episodes, data.epochs)
         if chosen is None:
@@ -318,19 +425,21 @@ def deployment_figure(results: Results) -> Figure:
         if ax is not top[0]:
             ax.set_ylabel("")
             ax.tick_params(labelleft=False)
-        if name != REFERENCE_EXPERIMENT and not data.episodes.empty:
-            ratios[name] = stats.deployment_ratio(ref_rows, data.episodes)
+        if name in tests and not data.episodes.empty:
+            ratios[name] = stats.deployment_ratio(reference, data.episodes)
     bottom = fig.add_subplot(grid[1, :])
     plot_deployment_ratio(ratios, bottom)
-    bottom.set_title(f"Deployed vs trained ({REFERENCE_EXPERIMENT}, last episode) median maximum reward per skill")
-    runs = {k: v for k, v in results.runs.items() if k.experiment in (REFERENCE_EXPERIMENT, *deployed)}
+    bottom.set_title(f"Deployed median maximum reward per skill, relative to {described}")
+    runs = {k: v for k, v in results.runs.items() if k.experiment in shown}
     fig.suptitle(f"Testing the trained full model with a switch removed at deployment\n{stats.scale_label(runs)}")
     _legend(fig, top[0])
     return fig
 
 
 def skill_acquisition_markdown(results: Results) -> str:
-    """The skill-acquisition table (Markdown): first episode the median robot passes each skill, vs the paper.
+    """The skill-acquisition table (Markdown): the episode the median robot first passes each skill, vs the paper.
+
+    Episodes are counted from 1, as the paper counts ("roll over in only two episodes" = by the second episode).
 
     Args:
         results: Results of one preset.
@@ -338,35 +447,159 @@ def skill_acquisition_markdown(results: Results) -> str:
     Returns:
         Markdown text.
     """
-    names = [n for n in TRAINING_EXPERIMENTS if n in set(results.episodes["experiment"])]
+    names = [n for n in TRAINING if n in set(results.episodes["experiment"])]
     episodes = results.episodes.loc[results.episodes["experiment"].isin(names)]
     table = stats.first_passing_episode(episodes)
     header = ["skill", "paper (full)", *names]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for skill in SKILL_ORDER:
         cells = [SKILL_LABELS[skill], PAPER_ACQUISITION[skill]]
-        cells += ["never" if pd.isna(table.loc[skill, n]) else str(int(table.loc[skill, n])) for n in names]
+        cells += ["never" if pd.isna(table.loc[skill, n]) else str(int(table.loc[skill, n]) + 1) for n in names]
         lines.append("| " + " | ".join(cells) + " |")
     recorded = [str(int(episodes.loc[episodes["experiment"] == n, "episode"].max()) + 1) for n in names]
     lines.append("| episodes recorded | " + " | ".join([str(PAPER_EPISODES), *recorded]) + " |")
     lines.append("| robots | not stated | " + " | ".join(_robots(results.runs, n) for n in names) + " |")
     runs = {k: v for k, v in results.runs.items() if k.experiment in names}
+    floor = (
+        f"The `{UNTRAINED}` column is the initial policy played with no updates: a pass there is chance (flailing), "
+        "so a skill counts as learned only where an experiment passes clearly earlier or more often than it."
+        if UNTRAINED in names
+        else f"No `{UNTRAINED}` run at this preset: nothing here separates learning from chance passes yet."
+    )
     return "\n".join(
         [
             "# Skill acquisition",
             "",
-            f"First episode at which the median robot passes each skill. {stats.scale_label(runs)}.",
+            f"Episode in which the median robot first passes each skill. {stats.scale_label(runs)}.",
             "",
             *lines,
             "",
             "A skill is passed in an episode when at least half of the robots (all seeds pooled) reached its passing "
-            "score (the `passed` column of episodes.csv). Episodes are numbered from 0 as in episodes.csv; the "
-            "paper's column quotes its text (\"learn to roll over in only two episodes, kneel in four, crouch and "
-            'crawl in five, stand in ten, and refine its walking skill during episodes 15 to 53"). "never": not '
-            "passed in the episodes recorded.",
+            "score (the `passed` column of episodes.csv, with the run's own reward structure's scores). Episodes are "
+            "counted from 1 as the paper counts them (\"2\" = the second episode; episodes.csv numbers them from 0); "
+            "the paper's column quotes its text (\"learn to roll over in only two episodes, kneel in four, crouch "
+            'and crawl in five, stand in ten, and refine its walking skill during episodes 15 to 53"). "never": not '
+            "passed in the episodes recorded. " + floor,
             "",
         ]
     )
+
+
+def success_markdown(results: Results) -> str:
+    """The success table (Markdown): per experiment and skill, the fraction of robots passing in the last episode
+    and their median time to the first pass.
+
+    Args:
+        results: Results of one preset.
+
+    Returns:
+        Markdown text.
+    """
+    present = set(results.episodes["experiment"])
+    known = [*TRAINING, *DEPLOYMENTS]
+    names = [n for n in known if n in present] + sorted(present - set(known))
+    table = stats.success_table(results.episodes.loc[results.episodes["experiment"].isin(names)])
+    rates = {n: {stats.control_dt(m) for k, m in results.runs.items() if k.experiment == n} for n in names}
+    dts = {n: next(iter(r)) if len(r) == 1 else None for n, r in rates.items()}  # one control rate, or none shown
+    legacy = {k.experiment for k in results.legacy_runs}
+
+    def cell(name: str, skill: str) -> str:
+        if (name, skill) not in table.index:
+            return "-"
+        row = table.loc[(name, skill)]
+        text = f"{row['fraction']:.0%} ({int(row['passed'])}/{int(row['robots'])})"
+        if row["passed"] == 0:
+            return text
+        if row["known_steps"] == 0:
+            return text + (", time n/a (old file)" if name in legacy else ", time n/a")
+        steps, dt = float(row["median_step"]), dts[name]
+        return text + f", {steps:.0f} steps" + (f" ({steps * dt:.1f} s)" if dt else "")
+
+    header = ["skill", *names]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for skill in SKILL_ORDER:
+        lines.append("| " + " | ".join([SKILL_LABELS[skill], *(cell(n, skill) for n in names)]) + " |")
+    lines.append("| robots | " + " | ".join(_robots(results.runs, n) for n in names) + " |")
+    runs = {k: v for k, v in results.runs.items() if k.experiment in names}
+    return "\n".join(
+        [
+            "# Success rates",
+            "",
+            f"Robots passing each skill in each run's last episode, and their median time to pass. "
+            f"{stats.scale_label(runs)}.",
+            "",
+            *lines,
+            "",
+            "Each cell: the share of robots (seeds pooled) whose maximum raw reward reached the skill's passing score "
+            "(the run's own reward structure) in the last complete episode of each seed: the final policy, played "
+            "with sampled actions for training runs and mean actions for deployment tests; then the median, over "
+            "those robots, of the control steps from the episode's start to the first pass (seconds at the run's "
+            "control rate). \"time n/a (old file)\": the run's episodes.csv predates pass steps.",
+            "",
+        ]
+    )
+
+
+def diagnostics_figure(results: Results, experiment: str, seed: int) -> Figure:
+    """Training diagnostics of one run, per learner update: learning rate, KL, action noise, entropy, value loss
+    and clip fraction (diagnostics.csv; rl_games' own TensorBoard files hold the same and more).
+
+    Args:
+        results: Results of one preset.
+        experiment: The experiment.
+        seed: The run's seed.
+
+    Returns:
+        The figure.
+
+    Raises:
+        ResultsError: The run has no diagnostics rows.
+    """
+    data = results.select(experiment=experiment, seed=seed)
+    rows = data.diagnostics
+    if rows.empty:
+        raise ResultsError(f"{results.root}: no diagnostics rows for {experiment!r} seed {seed}")
+    config = next(iter(data.runs.values()), {}).get("config") or {}
+    rl = ((config.get("rl_games") or {}).get("config") or {}) if isinstance(config, Mapping) else {}
+    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.6), layout="constrained")
+    axes = fig.subplots(2, 3, sharex=True).ravel()
+    x = rows["update"].to_numpy()
+    starts = rows.groupby("episode")["update"].min().to_numpy()[1:]  # first update of each later episode
+    panels = (
+        ("learning rate", [("lr_start", "at the update's start"), ("lr_end", "after the schedule")], True),
+        ("KL (mean over minibatches)", [("kl", "kl")], True),
+        ("action std (mean over joints)", [("action_std", "std")], False),
+        ("entropy", [("entropy", "entropy")], False),
+        ("value loss", [("value_loss", "value loss")], True),
+        ("clip fraction", [("clip_fraction", "clip fraction")], False),
+    )
+    for ax, (title, series, log) in zip(axes, panels, strict=True):
+        for column, label in series:
+            values = rows[column].to_numpy(dtype=float)
+            shown = values > 0 if log and (rows[[c for c, _ in series]] > 0).any().any() else np.isfinite(values)
+            ax.plot(x[shown], values[shown], marker="o" if len(x) <= MARKER_MAX_POINTS else None, markersize=3,
+                    label=label, gid=column)  # fmt: skip
+        if log and any((rows[c] > 0).any() for c, _ in series):
+            ax.set_yscale("log")
+        for start in starts:
+            ax.axvline(start, color="0.8", linewidth=0.8, zorder=0)
+        if len(series) > 1:
+            ax.legend(fontsize=7)
+        ax.set_title(title, fontsize=10)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    threshold = rl.get("kl_threshold")
+    if rl.get("lr_schedule") == "adaptive" and isinstance(threshold, int | float):
+        for factor, word in ((2.0, "lr / 1.5 above"), (0.5, "lr x 1.5 below")):
+            axes[1].axhline(factor * threshold, color="0.4", linestyle="--", linewidth=0.8, gid=f"kl:{factor}")
+            axes[1].text(x[0], factor * threshold, f" {word}", fontsize=7, color="0.4", va="bottom")
+    for ax in axes[3:]:
+        ax.set_xlabel("update (rl_games epoch)")
+    schedule = rl.get("lr_schedule")
+    fig.suptitle(
+        f"Training diagnostics: {experiment}, seed {seed}; lr schedule {schedule}\n{stats.scale_label(data.runs)}; "
+        "grey lines: episode starts"
+    )
+    return fig
 
 
 def choose_preset(results: Results, preset: str | None = None) -> str:
@@ -416,7 +649,7 @@ def main(
     if others:
         log(f"drawing preset {chosen!r}; not drawn: runs at preset(s) {others} (pass preset= to draw those)")
     results = everything.select(preset=chosen)
-    known = set(TRAINING_EXPERIMENTS) | set(DEPLOYMENT_EXPERIMENTS)
+    known = set(TRAINING) | set(DEPLOYMENTS)
     own = sorted(set(results.experiments) - known)  # a user's own experiments (e.g. a custom reward graph)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -428,19 +661,30 @@ def main(
         written.append(path)
 
     has_rows = set(results.episodes["experiment"]) | set(results.epochs["experiment"])
-    for name in [*TRAINING_EXPERIMENTS, *own]:
+    for name in [*TRAINING, *own]:
         if name in has_rows:
             save(training_figure(results, name), TRAINING_FILE.format(experiment=name))
         else:
             log(f"skipped {TRAINING_FILE.format(experiment=name)}: no results for {name!r} at preset {chosen!r}")
     _try(lambda: save(ablation_figure(results), ABLATION_FILE), ABLATION_FILE, log)
     _try(lambda: save(deployment_figure(results), DEPLOYMENT_FILE), DEPLOYMENT_FILE, log)
-    if set(TRAINING_EXPERIMENTS) & set(results.episodes["experiment"]):
+    if set(TRAINING) & set(results.episodes["experiment"]):
         path = out / ACQUISITION_FILE
         path.write_text(skill_acquisition_markdown(results), encoding="utf-8")
         written.append(path)
     else:
         log(f"skipped {ACQUISITION_FILE}: no complete training episode at preset {chosen!r}")
+    if not results.episodes.empty:
+        path = out / SUCCESS_FILE
+        path.write_text(success_markdown(results), encoding="utf-8")
+        written.append(path)
+    for key in sorted({RunKey(*k) for k in results.diagnostics[["experiment", "preset", "seed"]].itertuples(
+            index=False)}, key=lambda k: (_experiment_order(pd.Series([k.experiment]))[0], k.seed)):  # fmt: skip
+        save(diagnostics_figure(results, key.experiment, key.seed),
+             DIAGNOSTICS_FILE.format(experiment=key.experiment, seed=key.seed))  # fmt: skip
+    if results.legacy_runs:
+        stale = ", ".join(sorted(k.folder() for k in results.legacy_runs))
+        log(f"old episodes.csv (no gated rewards or pass steps; re-run to get them): {stale}")
     written += _diagrams(out, log)
     return written
 
@@ -473,7 +717,7 @@ def _robots(runs: Mapping[RunKey, Mapping], experiment: str) -> str:
 
 def _experiment_order(names: pd.Series) -> list[str]:
     """Experiments in the registry's order (unknown names last, alphabetically), so legends read the same."""
-    known = [*TRAINING_EXPERIMENTS, *DEPLOYMENT_EXPERIMENTS]
+    known = [*TRAINING, *DEPLOYMENTS]
     return sorted(set(names), key=lambda n: (known.index(n) if n in known else len(known), n))
 
 
@@ -487,11 +731,14 @@ __all__: Sequence[str] = [
     "ablation_figure",
     "choose_preset",
     "deployment_figure",
+    "diagnostics_figure",
     "main",
     "plot_deployment_ratio",
     "plot_max_reward",
+    "plot_pass_fraction",
     "plot_progression",
     "plot_skill_comparison",
     "skill_acquisition_markdown",
+    "success_markdown",
     "training_figure",
 ]

@@ -32,22 +32,25 @@ def _skill_sorted(frame: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     return frame.assign(_rank=rank).sort_values(order, kind="stable").drop(columns="_rank")
 
 
-def episode_quartiles(episodes: pd.DataFrame) -> pd.DataFrame:
+def episode_quartiles(episodes: pd.DataFrame, value: str = "max_reward") -> pd.DataFrame:
     """Quartiles across robots of each skill's maximum reward per episode.
 
     Robots of every seed in `episodes` are pooled (they are independent samples of the same experiment).
 
     Args:
         episodes: episodes.csv rows.
+        value: The column: `max_reward` (raw) or `max_gated` (rows where it is unknown, from old files, are left
+            out).
 
     Returns:
-        One row per (experiment, episode, skill): q1, median, q3 of `max_reward` across robots and `robots`, the
+        One row per (experiment, episode, skill): q1, median, q3 of `value` across robots and `robots`, the
         number of rows pooled; sorted by experiment, skill (in `SKILL_ORDER`) and episode.
     """
     keys = ["experiment", "episode", "skill"]
+    episodes = episodes.loc[episodes[value].notna()]
     if episodes.empty:
         return pd.DataFrame(columns=[*keys, "q1", "median", "q3", "robots"])
-    grouped = episodes.groupby(keys, sort=False)["max_reward"]
+    grouped = episodes.groupby(keys, sort=False)[value]
     out = grouped.quantile(list(QUARTILES)).unstack()
     out.columns = ["q1", "median", "q3"]
     out["robots"] = grouped.size()
@@ -168,6 +171,82 @@ def first_passing_episode(episodes: pd.DataFrame) -> pd.DataFrame:
     for (experiment, skill), rows in reached.groupby(["experiment", "skill"]):
         table.loc[skill, experiment] = int(rows["episode"].min())
     return table
+
+
+def floor_levels(rows: pd.DataFrame, value: str) -> pd.Series:
+    """The untrained floor of each skill: the median of `value` over every row (robots, episodes, seeds pooled).
+
+    Args:
+        rows: episodes.csv rows (`value` = `max_reward`, `max_gated` or `passed`, whose median is then a
+            mean: the pass fraction) or epochs.csv rows (`value` = `median`) of the untrained experiment.
+
+    Returns:
+        A Series indexed by skill (in `SKILL_ORDER`, skills with a known value only).
+    """
+    if value == "passed":
+        levels = rows.groupby("skill")["passed"].mean()
+    else:
+        levels = rows.loc[rows[value].notna()].groupby("skill")[value].median()
+    return levels.reindex([s for s in SKILL_ORDER if s in levels.index])
+
+
+def pass_fractions(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Fraction of robots (seeds pooled) whose `passed` is true, per experiment, episode and skill.
+
+    Returns:
+        Rows (experiment, episode, skill, fraction, robots), sorted by experiment, skill and episode.
+    """
+    keys = ["experiment", "episode", "skill"]
+    if episodes.empty:
+        return pd.DataFrame(columns=[*keys, "fraction", "robots"])
+    grouped = episodes.groupby(keys, sort=False)["passed"]
+    out = pd.DataFrame({"fraction": grouped.mean(), "robots": grouped.size()}).reset_index()
+    return _skill_sorted(out, ["experiment", "skill", "episode"]).reset_index(drop=True)
+
+
+def success_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Success rate and time to pass of each skill in each run's last complete episode (its final policy).
+
+    Args:
+        episodes: episodes.csv rows of one preset; each seed's last episode is used, robots of all seeds pooled.
+
+    Returns:
+        Rows indexed by (experiment, skill): `robots`, `passed` (robots that passed), `fraction`, and
+        `median_step`, the median first pass step (control steps into the episode) of the robots that passed
+        (NaN when none did, or when the files predate `first_pass_step`), and `known_steps`, how many passing
+        robots have a recorded step.
+    """
+    columns = ["robots", "passed", "fraction", "median_step", "known_steps"]
+    if episodes.empty:
+        return pd.DataFrame(columns=columns, index=pd.MultiIndex.from_tuples([], names=["experiment", "skill"]))
+    last = episodes.groupby(["experiment", "seed"])["episode"].transform("max")
+    rows = episodes.loc[episodes["episode"] == last]
+    grouped = rows.groupby(["experiment", "skill"], sort=False)
+    steps = rows.loc[rows["passed"] & rows["first_pass_step"].notna()]
+    steps = steps.assign(first_pass_step=steps["first_pass_step"].astype(float))
+    by_steps = steps.groupby(["experiment", "skill"])["first_pass_step"]
+    out = pd.DataFrame({"robots": grouped.size(), "passed": grouped["passed"].sum().astype(int)})
+    out["fraction"] = out["passed"] / out["robots"]
+    out["median_step"] = by_steps.median().reindex(out.index)
+    out["known_steps"] = by_steps.size().reindex(out.index).fillna(0).astype(int)
+    order = sorted(out.index, key=lambda key: (key[0], SKILL_ORDER.index(key[1])))
+    return out.loc[order, columns]
+
+
+def control_dt(meta: Mapping[str, Any]) -> float | None:
+    """Seconds per control step recorded in a run.json (its simulation settings), or None when not found."""
+
+    def find(value):
+        if isinstance(value, Mapping):
+            if "physics_dt" in value and "substeps" in value:
+                return float(value["physics_dt"]) * int(value["substeps"])
+            for item in value.values():
+                found = find(item)
+                if found is not None:
+                    return found
+        return None
+
+    return find(meta.get("config"))
 
 
 def deployment_ratio(reference: pd.DataFrame, deployed: pd.DataFrame) -> pd.DataFrame:

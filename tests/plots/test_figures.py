@@ -24,8 +24,21 @@ def raw(results_dir, experiment: str, name: str) -> pd.DataFrame:
 
 
 def lines_by_gid(ax: Axes) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Median lines of an Axes by gid, as (x, y) arrays."""
-    return {line.get_gid(): (np.asarray(line.get_xdata()), np.asarray(line.get_ydata())) for line in ax.lines}
+    """Median lines of an Axes by gid, as (x, y) arrays (the untrained floor's lines left out)."""
+    return {
+        line.get_gid(): (np.asarray(line.get_xdata()), np.asarray(line.get_ydata()))
+        for line in ax.lines
+        if not str(line.get_gid()).startswith("floor")
+    }
+
+
+def floor_by_skill(ax: Axes) -> dict[str, float]:
+    """The untrained floor's horizontal lines by skill."""
+    return {
+        line.get_gid().removeprefix("floor:"): float(np.asarray(line.get_ydata())[0])
+        for line in ax.lines
+        if str(line.get_gid()).startswith("floor:")
+    }
 
 
 def bands_by_gid(ax: Axes) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -73,8 +86,9 @@ def test_main_writes_every_figure_it_has_data_for(results_dir, tmp_path):
     messages = []
     written = figures.main(results_dir, tmp_path / "figures", log=messages.append)
     names = sorted(p.name for p in written)
-    expected = [f"training_{n}.png" for n in ("full", "single", "linear", "no-cpg")]
-    expected += ["ablation_structures.png", "deployment.png", "skill_acquisition.md"]
+    trained = ("full", "single", "linear", "no-cpg", "untrained")
+    expected = [f"training_{n}.png" for n in trained] + [f"diagnostics_{n}_seed0.png" for n in trained]
+    expected += ["ablation_structures.png", "deployment.png", "skill_acquisition.md", "success_rates.md"]
     assert [n for n in names if n in expected] == sorted(expected)
     for path in written:
         assert path.exists() and path.stat().st_size > 0
@@ -95,6 +109,12 @@ def test_training_figure_draws_the_fixture(results_dir, results):
     assert_curves(ax_c, {s: q[q["episode"] <= 10] for s, q in per_skill.items()}, "episode")
     assert ax_c.get_xlim() == (0, 10)
 
+    untrained = raw(results_dir, "untrained", "episodes.csv")
+    floor = untrained.groupby("skill")["max_reward"].median()
+    for ax in (ax_a, ax_c):
+        got = floor_by_skill(ax)
+        assert set(got) == set(SKILL_ORDER)
+        assert all(got[s] == pytest.approx(floor[s]) for s in SKILL_ORDER)
     scores = episodes.groupby(["episode", "skill"])["max_reward"].median().groupby("episode").sum()
     best = int(scores.idxmax())
     assert best != episodes["episode"].max()  # the fixture peaks mid-run, so "best" differs from "last"
@@ -136,11 +156,13 @@ def test_ablation_figure_compares_structures_per_skill(results_dir, results):
 
 
 def test_deployment_figure_ratios_and_progressions(results_dir, results):
-    """Deployment bars are deployed/full median max reward per skill; top panels show each run's last episode."""
+    """Deployment bars are deployed/deploy-full median max reward per skill; top panels show each run's last
+    episode."""
     fig = figures.deployment_figure(results)
-    top, bottom = fig.axes[:3], fig.axes[3]
-    full = raw(results_dir, "full", "episodes.csv")
-    reference = full[full["episode"] == FIXTURE_EPISODES - 1]
+    top, bottom = fig.axes[:4], fig.axes[4]
+    reference = raw(results_dir, "deploy-full", "episodes.csv")
+    assert "deploy-full (control)" in bottom.get_title()
+    assert not [p for p in bottom.patches if p.get_gid() == "deploy-full"]
     for name in ("deploy-no-cpg", "deploy-no-clamp"):
         deployed = raw(results_dir, name, "episodes.csv")
         bars = [p for p in bottom.patches if p.get_gid() == name]
@@ -152,7 +174,7 @@ def test_deployment_figure_ratios_and_progressions(results_dir, results):
             assert bar.get_height() == pytest.approx(want)
     stars = [line for line in bottom.lines if line.get_gid() == "paper:deploy-no-clamp"]
     assert sorted(float(s.get_ydata()[0]) for s in stars) == [0.83, 0.90]
-    for ax, name in zip(top, ("full", "deploy-no-cpg", "deploy-no-clamp"), strict=True):
+    for ax, name in zip(top, ("full", "deploy-full", "deploy-no-cpg", "deploy-no-clamp"), strict=True):
         epochs = raw(results_dir, name, "epochs.csv")
         last = epochs[epochs["episode"] == epochs["episode"].max()]
         assert_curves(ax, {s: last[last["skill"] == s] for s in SKILL_ORDER}, "epoch")
@@ -164,7 +186,7 @@ def test_skill_acquisition_table_matches_fixture(results_dir, results):
     text = figures.skill_acquisition_markdown(results)
     rows = [line.strip("|").split("|") for line in text.splitlines() if line.startswith("| ")]
     header = [c.strip() for c in rows[0]]
-    assert header == ["skill", "paper (full)", "full", "single", "linear", "no-cpg"]
+    assert header == ["skill", "paper (full)", "full", "single", "linear", "no-cpg", "untrained"]
     body = {r[0].strip(): [c.strip() for c in r[1:]] for r in rows[1:]}
     assert [body[s.replace("_", " ")][0] for s in SKILL_ORDER] == ["2", "4", "5", "5", "10", "15-53 (refined)"]
     for column, name in enumerate(header[2:], start=1):
@@ -172,7 +194,7 @@ def test_skill_acquisition_table_matches_fixture(results_dir, results):
         for skill in SKILL_ORDER:
             share = episodes[episodes["skill"] == skill].groupby("episode")["passed"].mean()
             reached = share.index[share.to_numpy() >= 0.5]
-            want = str(int(reached.min())) if len(reached) else "never"
+            want = str(int(reached.min()) + 1) if len(reached) else "never"  # counted from 1, as the paper
             assert body[skill.replace("_", " ")][column] == want
         assert body["episodes recorded"][column] == str(FIXTURE_EPISODES)
 

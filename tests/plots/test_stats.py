@@ -146,3 +146,54 @@ def test_scale_label_states_preset_robots_and_scale():
     assert stats.scale_label(cpu) == "preset cpu, 64 robots, seed 0 (not paper scale) [running]"
     paper = {RunKey("full", "paper", s): {"num_robots": 12288, "status": "finished"} for s in (0, 1)}
     assert stats.scale_label(paper) == "preset paper, 12288 robots, seeds 0,1"
+
+
+def with_pass_steps(frame: pd.DataFrame, rng: np.random.Generator) -> pd.DataFrame:
+    """Add the gated and first-pass columns (steps only where passed)."""
+    steps = pd.Series(rng.integers(1, 100, len(frame)), index=frame.index, dtype="Int64")
+    return frame.assign(max_gated=frame["max_reward"] * 0.5, first_pass_step=steps.where(frame["passed"], pd.NA))
+
+
+def test_floor_levels_pool_every_row():
+    """The floor is the median over all robots and episodes; for `passed` it is the pass fraction."""
+    frame = with_pass_steps(episodes_frame(np.random.default_rng(7), episodes=3), np.random.default_rng(8))
+    frame.loc[frame.index[:3], "max_gated"] = np.nan  # unknown values are left out, not counted as zero
+    for value in ("max_reward", "max_gated"):
+        got = stats.floor_levels(frame, value)
+        assert list(got.index) == list(SKILL_ORDER)
+        for skill in SKILL_ORDER:
+            assert got[skill] == pytest.approx(np.nanmedian(frame.loc[frame["skill"] == skill, value]))
+    passed = stats.floor_levels(frame, "passed")
+    assert passed["kneel"] == pytest.approx(frame.loc[frame["skill"] == "kneel", "passed"].mean())
+
+
+def test_pass_fractions_per_episode():
+    """The pass fraction of an episode is the share of robots (seeds pooled) with passed true."""
+    frame = episodes_frame(np.random.default_rng(9), seeds=(0, 1), episodes=3, robots=4)
+    got = stats.pass_fractions(frame).set_index(["experiment", "episode", "skill"])
+    for (episode, skill), rows in frame.groupby(["episode", "skill"]):
+        assert got.loc[("full", episode, skill), "fraction"] == pytest.approx(rows["passed"].mean())
+        assert got.loc[("full", episode, skill), "robots"] == 8
+
+
+def test_success_table_uses_each_seeds_last_episode():
+    """Success is counted in each seed's last episode; the time is the median first pass step of the passers."""
+    rng = np.random.default_rng(10)
+    frame = with_pass_steps(episodes_frame(rng, seeds=(0, 1), episodes=4, robots=5), rng)
+    frame = frame.loc[~((frame["seed"] == 1) & (frame["episode"] == 3))]  # seed 1 stopped an episode earlier
+    got = stats.success_table(frame)
+    for skill in SKILL_ORDER:
+        last = frame.loc[(frame["skill"] == skill) & (frame["episode"] == frame["seed"].map({0: 3, 1: 2}))]
+        row = got.loc[("full", skill)]
+        assert (row["robots"], row["passed"]) == (10, int(last["passed"].sum()))
+        assert row["fraction"] == pytest.approx(last["passed"].mean())
+        steps = last.loc[last["passed"], "first_pass_step"].astype(float)
+        assert (np.isnan(row["median_step"]) and steps.empty) or row["median_step"] == steps.median()
+
+
+def test_control_dt_from_run_json():
+    """The control step is found wherever run.json's config holds the simulation settings."""
+    meta = {"config": {"rl_games": {"config": {"env_config": {"env_config": {"simulation": {
+        "physics_dt": 1 / 120, "substeps": 2}}}}}}}  # fmt: skip
+    assert stats.control_dt(meta) == pytest.approx(1 / 60)
+    assert stats.control_dt({"config": {"fixture": True}}) is None
