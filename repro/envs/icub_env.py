@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from repro.envs.joints import JOINT_NAMES, STALL_TORQUE
-from repro.envs.observation import OBSERVATION_SIZE, OBSERVATION_STRUCTURE, build_observation
-from repro.envs.simulation import Simulation, SimulationConfig
+from repro.envs.batch import RewardFunction, RobotBatch
+from repro.envs.joints import JOINT_NAMES
+from repro.envs.observation import OBSERVATION_SIZE, OBSERVATION_STRUCTURE
+from repro.envs.simulation import SimulationConfig
 from repro.envs.state import RobotState
-
-RewardFunction = Callable[[RobotState], Any]
 
 
 @dataclass(frozen=True)
@@ -33,11 +30,12 @@ class EnvConfig:
     blowup_speed: float = 50.0  # m/s or rad/s; beyond it the physics is declared broken
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
 
-    def clamp_coefficient(self, step: int) -> float:
-        """Clamp coefficient for the action of control step `step` (0-based)."""
+    def clamp_coefficient(self, step):
+        """Clamp coefficient for the action of control step `step` (0-based; an int or an array of them)."""
+        step = np.asarray(step, dtype=np.float64)
         if not self.clamp:
-            return 1.0
-        return min(1.0, step / (self.clamp_ramp_fraction * self.episode_steps))
+            return np.ones_like(step)
+        return np.minimum(1.0, step / (self.clamp_ramp_fraction * self.episode_steps))
 
     @property
     def stagnation_min_step(self) -> int:
@@ -78,33 +76,24 @@ class ICubDevelopEnv(gym.Env):
         self.config = config or EnvConfig()
         self.reward_function = reward if reward is not None else default_reward()
         self.render_mode = render_mode
-        sim_config = self.config.simulation
-        if render_mode == "rgb_array" and not sim_config.render:
-            from dataclasses import replace
-
-            sim_config = replace(sim_config, render=True)
-        self.sim = Simulation(sim_config)
+        self.batch = RobotBatch(1, self.config, self.reward_function, render=render_mode == "rgb_array")
+        self.sim = self.batch.sims[0]
         self.action_space = gym.spaces.Box(-1.0, 1.0, (len(JOINT_NAMES),), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32)
         self.observation_structure = OBSERVATION_STRUCTURE
-        self.steps = 0
-        self._stagnant = 0
-        self._last_observation = np.zeros(OBSERVATION_SIZE, np.float32)
-        self.state: RobotState | None = None
+
+    @property
+    def state(self) -> RobotState | None:
+        """The robot state after the last reset or step (one robot: leading axis of length 1)."""
+        return self.batch.state
+
+    @property
+    def steps(self) -> int:
+        return int(self.batch.steps[0])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.sim.reset_supine(self.np_random)
-        self.steps = 0
-        self._stagnant = 0
-        if hasattr(self.reward_function, "reset"):
-            self.reward_function.reset()
-        self.state = self.sim.state()
-        self._last_observation = self._observe(self.state)
-        return self._last_observation, {}
-
-    def _observe(self, state: RobotState) -> np.ndarray:
-        return build_observation(state, self.config.ego_centric, self.config.cpg)[0]
+        return self.batch.reset([0], [self.np_random])[0], {}
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
@@ -113,47 +102,10 @@ class ICubDevelopEnv(gym.Env):
         if not np.all(np.isfinite(action)):
             bad = [JOINT_NAMES[i] for i in np.flatnonzero(~np.isfinite(action))]
             raise ValueError(f"action contains NaN or inf at joints {bad}")
-        if self.state is None:
+        if self.batch.state is None:
             raise RuntimeError("call reset() before step()")
-        clamp = self.config.clamp_coefficient(self.steps)
-        command = np.clip(action, -1.0, 1.0) * STALL_TORQUE * clamp
-        self.sim.step(command)
-        self.steps += 1
-        state = self.sim.state()
-        truncated = self.steps >= self.config.episode_steps
-        info: dict[str, Any] = {"clamp_coefficient": clamp, "physics_blowup": False}
-        if self._blown_up(state):
-            info["physics_blowup"] = True
-            return self._last_observation, 0.0, True, truncated, info
-        self.state = state
-        reward = self._reward(state, info)
-        terminated = self._update_stagnation(state)
-        self._last_observation = self._observe(state)
-        return self._last_observation, reward, terminated, truncated, info
-
-    def _reward(self, state: RobotState, info: dict) -> float:
-        result = self.reward_function(state)
-        if isinstance(result, tuple):
-            result, extra = result
-            info.update(_first_robot(extra))
-        return float(np.asarray(result).reshape(-1)[0])
-
-    def _blown_up(self, state: RobotState) -> bool:
-        arrays = (state.body_position, state.body_linear_velocity, state.body_angular_velocity, state.joint_velocity)
-        if not all(np.all(np.isfinite(a)) for a in arrays):
-            return True
-        limit = self.config.blowup_speed
-        return bool(np.abs(state.body_linear_velocity).max() > limit or np.abs(state.joint_velocity).max() > limit)
-
-    def _update_stagnation(self, state: RobotState) -> bool:
-        config = self.config
-        if config.stagnation_steps is None:
-            return False
-        still = np.linalg.norm(state.body_linear_velocity[0], axis=-1).max() < config.stagnation_speed and (
-            np.abs(state.joint_velocity[0]).max() < config.stagnation_joint_speed
-        )
-        self._stagnant = self._stagnant + 1 if still else 0
-        return self._stagnant >= config.stagnation_steps and self.steps >= config.stagnation_min_step
+        obs, reward, terminated, truncated, info = self.batch.step(action[None])
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), _first_robot(info)
 
     def render(self):
         from repro.envs.render import render_frame
@@ -161,7 +113,7 @@ class ICubDevelopEnv(gym.Env):
         return render_frame(self.sim)
 
     def close(self):
-        self.sim.close()
+        self.batch.close()
 
 
 def _first_robot(info: dict) -> dict:
@@ -172,6 +124,8 @@ def _first_robot(info: dict) -> dict:
             out[key] = _first_robot(value)
         elif isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == 1:
             out[key] = value[0].item() if value.ndim == 1 else value[0]
+        elif isinstance(value, np.ndarray) and value.ndim == 0:
+            out[key] = value.item()
         else:
             out[key] = value
     return out

@@ -92,16 +92,46 @@ FRICTION_TORQUE = FRICTION_FRACTION * STALL_TORQUE  # N m
 NO_LOAD_SPEED = np.array([j.no_load_speed for j in JOINTS])  # rad/s
 
 
-def motor_torque(command: np.ndarray, joint_velocity: np.ndarray, inverse_inertia: np.ndarray, dt: float) -> np.ndarray:
-    """Torque a DC motor delivers for a torque `command` (N m) at `joint_velocity` (rad/s).
+BACK_EMF_DAMPING = STALL_TORQUE / NO_LOAD_SPEED  # N m s/rad: a DC motor's torque falls to zero at no-load speed
 
-    The DC motor law tau = command - B qd, with back-EMF damping B = stall / no_load_speed per joint: full torque at
-    rest, none in the direction of motion at the no-load speed, braking above it, never beyond +-stall. The damping
-    is integrated implicitly over `dt` with the joint-space inverse inertia (J x J block of M^-1, 1/(kg m^2)):
-    tau = command - B (qd + dt M^-1 tau). Light distal links have B dt M^-1 > 2, where the explicit law diverges,
-    and coupled joints (hips and torso on a light pelvis) chatter unless the coupling is in the solve.
+
+def motor_solve(inverse_inertia: np.ndarray, strength: np.ndarray, dt: float) -> np.ndarray:
+    """The implicit motor solve (k, J, J) of `motor_torque`, from the joint blocks (k, J, J) of M^-1.
+
+    The back-EMF damping is integrated implicitly over `dt` with the joint block of M^-1 (1/(kg m^2)): light distal
+    links have B dt M^-1 > 2, where the explicit law diverges, and coupled joints (hips and torso on a light pelvis)
+    chatter unless the coupling is in the solve. One inverse per control step serves all its physics steps.
     """
-    damping = STALL_TORQUE / NO_LOAD_SPEED
-    system = np.eye(len(damping)) + dt * damping[:, None] * inverse_inertia
-    torque = np.linalg.solve(system, command - damping * joint_velocity)
-    return np.clip(torque, -STALL_TORQUE, STALL_TORQUE)
+    damping = (dt * np.asarray(strength, float))[:, None, None] * BACK_EMF_DAMPING[None, :, None]
+    return np.linalg.inv(np.eye(len(BACK_EMF_DAMPING)) + damping * inverse_inertia)
+
+
+def motor_torque(
+    command: np.ndarray, joint_velocity: np.ndarray, solve: np.ndarray, strength: np.ndarray
+) -> np.ndarray:
+    """Torque (k, J) a DC motor delivers for a torque `command` (k, J) N m at `joint_velocity` (k, J) rad/s.
+
+    The DC motor law tau = command - s B qd, with back-EMF damping B = stall / no_load_speed per joint scaled by
+    the actuator's strength s (the clamp): full torque at rest, none in the direction of motion at the no-load
+    speed, braking above it, never beyond +-s stall. `solve` is `motor_solve`'s implicit integration of s B.
+    """
+    strength = np.asarray(strength, float)[:, None]
+    rhs = command - strength * BACK_EMF_DAMPING * joint_velocity
+    torque = np.einsum("kij,kj->ki", solve, rhs)
+    limit = strength * STALL_TORQUE
+    return np.clip(torque, -limit, limit)
+
+
+def limit_guard(torque, position, velocity, inverse_inertia, lower, upper, dt: float, strength) -> np.ndarray:
+    """Motor torques (k, J) that brake joints about to cross a limit within the next physics step of `dt` s.
+
+    Bullet's joint limits act only once a joint has crossed them, so a fast joint overshoots by about its speed x dt.
+    This predicts each joint's next position from the torques alone (M^-1 tau, without gravity or contacts) and, where
+    it lies beyond a limit, changes that joint's torque so that it would stop at the limit, within the motor's
+    +-strength x stall: a controller's joint-limit guard. Positions rad, speeds rad/s, limits (k, J).
+    """
+    next_velocity = velocity + dt * np.einsum("kij,kj->ki", inverse_inertia, torque)
+    allowed = np.clip(next_velocity, (lower - position) / dt, (upper - position) / dt)
+    correction = (allowed - next_velocity) / (dt * np.einsum("kii->ki", inverse_inertia))
+    limit = np.asarray(strength, float)[:, None] * STALL_TORQUE
+    return np.clip(torque + correction, -limit, limit)

@@ -1,4 +1,8 @@
-"""One iCub in its own PyBullet DIRECT client: loading, torque control with a motor model, state readout."""
+"""iCubs in their own PyBullet DIRECT clients: loading, torque control with a motor model, state readout.
+
+`Simulation` is one robot's client. `step_robots` advances several of them one control step with one batched motor
+model: the physics runs robot after robot (each client is separate), the numpy around it once for all robots.
+"""
 
 from __future__ import annotations
 
@@ -36,13 +40,17 @@ def _quiet_stdout():
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Physics settings. Defaults are the probe's (DESIGN.md)."""
+    """Physics settings. The README's "Physics" section gives the evidence behind each default."""
 
-    physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
-    substeps: int = 4  # physics steps per control step (60 Hz control)
+    # 180 Hz, not 120: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt
+    # (8 rad/s / 120 Hz = 0.067 rad); a resting robot also creeps more at 120 Hz (README, physics checks).
+    physics_dt: float = 1.0 / 180.0  # s, one PyBullet step
+    substeps: int = 3  # physics steps per control step (60 Hz control)
     self_collision: bool = True
-    solver_iterations: int = 50
+    solver_iterations: int = 20  # 50 costs 1.2x for no visible difference (README, physics checks)
     solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep
+    urdf_joint_damping: bool = False  # keep the URDF's placeholder <dynamics damping="1.0"> (applied explicitly)
+    friction_anchor: bool = True  # Bullet's friction anchors: resting contacts hold instead of creeping
     lateral_friction: float = 0.8
     start_pose_fraction: float = 0.5  # random start angles span this fraction of each joint's range
     settle_steps: int = 90  # control steps with zero torque after placing the robot on the ground
@@ -90,8 +98,8 @@ class Simulation:
         if missing or len(by_name) != len(joint_table.JOINT_NAMES):
             raise RuntimeError(f"model joints do not match the joint table: missing {sorted(missing)}")
         self.joint_ids = [by_name[n][0] for n in joint_table.JOINT_NAMES]
-        self._joints_by_index = sorted(self.joint_ids)
-        self._mass_matrix_column = np.argsort(np.argsort(self.joint_ids))
+        self._index_order = np.argsort(self.joint_ids)  # JOINT_NAMES order -> the multibody's degree-of-freedom order
+        self._mass_matrix_column = np.argsort(self._index_order)
         self.lower = np.array([by_name[n][1] for n in joint_table.JOINT_NAMES])
         self.upper = np.array([by_name[n][2] for n in joint_table.JOINT_NAMES])
         self.link_ids = [link_names[n] for n in BODY_NAMES[1:]]
@@ -105,11 +113,18 @@ class Simulation:
             p.setJointMotorControl2(
                 self.robot, joint, p.VELOCITY_CONTROL, targetVelocity=0, force=friction, physicsClientId=c
             )
+            if not config.urdf_joint_damping:  # the motor model's back-EMF is the joint's velocity damping
+                p.changeDynamics(self.robot, joint, jointDamping=0.0, physicsClientId=c)
         p.changeDynamics(self.robot, -1, lateralFriction=config.lateral_friction, physicsClientId=c)
+        if config.friction_anchor:
+            for i in range(-1, p.getNumJoints(self.robot, physicsClientId=c)):
+                p.changeDynamics(self.robot, i, frictionAnchor=1, physicsClientId=c)
+            p.changeDynamics(self.plane, -1, frictionAnchor=1, physicsClientId=c)
         if config.self_collision:
             self._filter_resting_contacts()
+        self._joint_state: tuple[np.ndarray, np.ndarray] | None = None  # (q, qd) as last read, None once stale
         with _quiet_stdout():  # Bullet warns about float-rounded joint axes when it builds its dynamics tree
-            self.inverse_joint_inertia()
+            self.mass_matrix()
         self._fresh = p.saveState(physicsClientId=c)  # restored at every reset: no solver warm-start carries over
         self.time = 0.0
 
@@ -129,6 +144,7 @@ class Simulation:
     def set_pose(self, position, orientation, joint_position, base_velocity=(0, 0, 0), joint_velocity=None) -> None:
         """Teleport the robot (positions m, quaternion xyzw, angles rad), velocities zero unless given."""
         c = self.client
+        self._joint_state = None
         p.resetBasePositionAndOrientation(self.robot, position, orientation, physicsClientId=c)
         p.resetBaseVelocity(self.robot, base_velocity, [0, 0, 0], physicsClientId=c)
         qd = np.zeros(len(self.joint_ids)) if joint_velocity is None else joint_velocity
@@ -146,9 +162,14 @@ class Simulation:
         p.performCollisionDetection(physicsClientId=c)
         return any(cp[8] < -0.005 for cp in p.getContactPoints(self.robot, self.robot, physicsClientId=c))
 
-    def reset_supine(self, rng: np.random.Generator) -> None:
-        """Lie the robot on its back with random joint angles inside limits, then let it settle."""
+    def reset_supine(self, rng: np.random.Generator, strength: float = 1.0) -> None:
+        """Lie the robot on its back with random joint angles inside limits, then let it settle.
+
+        It settles with zero torque under the actuator `strength` of the episode's first step (the clamp
+        coefficient), so that the episode starts at rest.
+        """
         p.restoreState(self._fresh, physicsClientId=self.client)
+        self._joint_state = None
         middle = (self.lower + self.upper) / 2
         half = (self.upper - self.lower) / 2 * self.config.start_pose_fraction
         orientation = SUPINE_ORIENTATION
@@ -160,39 +181,41 @@ class Simulation:
         self.set_pose([0, 0, 1 - self.ground_clearance() + START_CLEARANCE], orientation, q)
         zero = np.zeros(len(self.joint_ids))
         for _ in range(self.config.settle_steps):
-            self.step(zero)
+            self.step(zero, strength)
         self.time = 0.0
 
-    def inverse_joint_inertia(self) -> np.ndarray:
-        """Joint block (J, J) of the free-floating robot's inverse mass matrix, in JOINT_NAMES order."""
-        c = self.client
-        q = [s[0] for s in p.getJointStates(self.robot, self._joints_by_index, physicsClientId=c)]
-        mass_matrix = np.array(p.calculateMassMatrix(self.robot, q, physicsClientId=c))
-        block = np.linalg.inv(mass_matrix)[6:, 6:]  # skip the 6 floating-base coordinates
-        return block[np.ix_(self._mass_matrix_column, self._mass_matrix_column)]
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles (rad) and speeds (rad/s) in JOINT_NAMES order; read once per physics step at most."""
+        if self._joint_state is None:
+            states = p.getJointStates(self.robot, self.joint_ids, physicsClientId=self.client)
+            self._joint_state = (np.array([s[0] for s in states]), np.array([s[1] for s in states]))
+        return self._joint_state
 
-    def step(self, torque_command: np.ndarray) -> np.ndarray:
-        """Advance one control step. Returns the mean applied torque (N m) after the motor model."""
+    def mass_matrix(self) -> np.ndarray:
+        """The free-floating robot's mass matrix (6 + J, 6 + J): base coordinates first, joints in JOINT_NAMES order."""
+        q = self.joint_state()[0][self._index_order]
+        matrix = np.array(p.calculateMassMatrix(self.robot, q.tolist(), physicsClientId=self.client))
+        order = np.concatenate([np.arange(6), 6 + self._mass_matrix_column])
+        return matrix[np.ix_(order, order)]
+
+    def apply_and_step(self, torque: np.ndarray) -> None:
+        """One physics step with these joint torques (N m, JOINT_NAMES order); TORQUE_CONTROL lasts one step."""
         c = self.client
-        applied = np.zeros(len(self.joint_ids))
-        inverse_inertia = self.inverse_joint_inertia()
-        for _ in range(self.config.substeps):
-            qd = np.array([s[1] for s in p.getJointStates(self.robot, self.joint_ids, physicsClientId=c)])
-            torque = joint_table.motor_torque(torque_command, qd, inverse_inertia, self.config.physics_dt)
-            p.setJointMotorControlArray(
-                self.robot, self.joint_ids, p.TORQUE_CONTROL, forces=torque.tolist(), physicsClientId=c
-            )
-            p.stepSimulation(physicsClientId=c)
-            applied += torque
-        self.time += self.config.control_dt
-        return applied / self.config.substeps
+        p.setJointMotorControlArray(self.robot, self.joint_ids, p.TORQUE_CONTROL, forces=torque.tolist(),
+                                    physicsClientId=c)  # fmt: skip
+        p.stepSimulation(physicsClientId=c)
+        self._joint_state = None
+
+    def step(self, torque_command: np.ndarray, strength: float = 1.0) -> np.ndarray:
+        """Advance one control step (see `step_robots`). Returns the mean applied torque (N m)."""
+        return step_robots([self], torque_command[None], np.array([strength]))[0]
 
     def state(self) -> RobotState:
         """Read the robot state (one robot: leading axis of length 1)."""
         c = self.client
         base_pos, base_orn = p.getBasePositionAndOrientation(self.robot, physicsClientId=c)
         base_lin, base_ang = p.getBaseVelocity(self.robot, physicsClientId=c)
-        joint_states = p.getJointStates(self.robot, self.joint_ids, physicsClientId=c)
+        joint_position, joint_velocity = self.joint_state()
         links = p.getLinkStates(self.robot, self.link_ids, computeLinkVelocity=1, physicsClientId=c)
         position = np.array([base_pos] + [s[4] for s in links])
         orientation = np.array([base_orn] + [s[5] for s in links])
@@ -206,8 +229,8 @@ class Simulation:
             base_orientation=np.array([base_orn]),
             base_linear_velocity=np.array([base_lin]),
             base_angular_velocity=np.array([base_ang]),
-            joint_position=np.array([[s[0] for s in joint_states]]),
-            joint_velocity=np.array([[s[1] for s in joint_states]]),
+            joint_position=joint_position[None],
+            joint_velocity=joint_velocity[None],
             body_position=position[None],
             body_orientation=orientation[None],
             body_linear_velocity=linear[None],
@@ -220,3 +243,28 @@ class Simulation:
         if self.client is not None and p.isConnected(self.client):
             p.disconnect(self.client)
         self.client = None
+
+
+def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np.ndarray) -> np.ndarray:
+    """Advance every simulation one control step under `torque_command` (k, J) N m through the motor model.
+
+    `strength` (k,) in [0, 1] scales the whole actuator (the clamp coefficient): its torque and its back-EMF damping,
+    so a weak robot still reaches the no-load speeds. The mass matrices are read once per control step, the joint
+    states once per physics step (the first from the last state read). Returns the mean applied torque (k, J).
+    """
+    config = sims[0].config
+    inverse_inertia = np.linalg.inv(np.stack([sim.mass_matrix() for sim in sims]))[:, 6:, 6:]  # joint block of M^-1
+    solve = joint_table.motor_solve(inverse_inertia, strength, config.physics_dt)
+    lower, upper = np.stack([sim.lower for sim in sims]), np.stack([sim.upper for sim in sims])
+    applied = np.zeros_like(torque_command)
+    for _ in range(config.substeps):
+        position, velocity = (np.stack(a) for a in zip(*(sim.joint_state() for sim in sims), strict=True))
+        torque = joint_table.motor_torque(torque_command, velocity, solve, strength)
+        torque = joint_table.limit_guard(torque, position, velocity, inverse_inertia, lower, upper,
+                                         config.physics_dt, strength)  # fmt: skip
+        for sim, tau in zip(sims, torque, strict=True):
+            sim.apply_and_step(tau)
+        applied += torque
+    for sim in sims:
+        sim.time += config.control_dt
+    return applied / config.substeps

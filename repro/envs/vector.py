@@ -1,7 +1,8 @@
 """Many robots at once: N iCubs over W worker processes (or Ray actors), batched numpy arrays in and out.
 
-Each robot is one `ICubDevelopEnv` with its own PyBullet DIRECT client. A worker owns a contiguous slice of robots
-and steps them one after the other; the workers run in parallel. Episodes are synchronized windows of
+Each robot has its own PyBullet DIRECT client. A worker owns a contiguous slice of robots as one `RobotBatch`: it
+steps their physics one after the other, then computes everything else for all of them in one numpy pass; the
+workers run in parallel. Episodes are synchronized windows of
 `EnvConfig.episode_steps` control steps: every robot starts a window together, a robot that terminates early is reset
 in place and keeps counting toward the same window, and at the window's end every robot is truncated and reset.
 
@@ -28,8 +29,10 @@ from multiprocessing.connection import wait
 from typing import Any
 
 import numpy as np
+from gymnasium.utils import seeding
 
-from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
+from repro.envs.batch import RobotBatch
+from repro.envs.icub_env import EnvConfig
 from repro.envs.joints import JOINT_NAMES
 from repro.envs.observation import OBSERVATION_SIZE
 
@@ -94,7 +97,7 @@ def describe_robots(robots: Sequence[int]) -> str:
 
 
 class RobotGroup:
-    """The robots of one worker, stepped one after the other. Used in-process by both backends.
+    """The robots of one worker: one `RobotBatch`, with episode windows. Used in-process by both backends.
 
     `progress` (int64, 2) is [operations finished, robot being worked on or -1 between commands]; the parent
     watches it to tell a slow worker from a hung one.
@@ -103,21 +106,19 @@ class RobotGroup:
     def __init__(self, robot_ids: Sequence[int], env_config: EnvConfig, reward: RewardSpec, seed: int, progress=None):
         self.robot_ids = list(robot_ids)
         self.progress = np.zeros(2, np.int64) if progress is None else progress
-        self.progress[1] = -1
-        self.envs: list[ICubDevelopEnv] = []
-        for i in self.robot_ids:
-            self._start(i)
-            self.envs.append(ICubDevelopEnv(env_config, reward=build_reward(reward)))
-            self._finish()
+        self.progress[1] = self.robot_ids[0]
+        self.batch = RobotBatch(len(self.robot_ids), env_config, build_reward(reward), on_robot=self._robot_done)
         self._idle()
         self.seed = seed
         self.window = 0
-
-    def _start(self, robot: int) -> None:
-        self.progress[1] = robot
+        self.generators: list[np.random.Generator] = []
 
     def _finish(self) -> None:
         self.progress[0] += 1
+
+    def _robot_done(self, k: int) -> None:
+        self._finish()
+        self.progress[1] = self.robot_ids[min(k + 1, len(self.robot_ids) - 1)]
 
     def _idle(self) -> None:
         self.progress[1] = -1
@@ -131,14 +132,16 @@ class RobotGroup:
     def progress_snapshot(self) -> tuple[int, int]:
         return int(self.progress[0]), int(self.progress[1])
 
+    def _reset_window(self, window: int) -> np.ndarray:
+        self.window = window
+        self.generators = [seeding.np_random(window_seed(self.seed, i, window))[0] for i in self.robot_ids]
+        return self.batch.reset(range(len(self.robot_ids)), self.generators)
+
     def reset(self, window: int) -> np.ndarray:
         """Reset every robot to start episode window `window`, each seeded with `window_seed`. Returns obs (k, 505)."""
-        self.window = window
-        obs = np.empty((len(self.envs), OBSERVATION_SIZE), np.float32)
-        for k, env in enumerate(self.envs):
-            self._start(self.robot_ids[k])
-            obs[k] = env.reset(seed=window_seed(self.seed, self.robot_ids[k], self.window))[0]
-            self._finish()
+        self.progress[1] = self.robot_ids[0]
+        obs = self._reset_window(window)
+        self._finish()
         self._idle()
         return obs
 
@@ -147,59 +150,24 @@ class RobotGroup:
 
         Returns:
             (obs (k, 505) float32, reward (k,), terminated (k,), truncated (k,), physics_blowup (k,), info) where
-            obs is the fresh observation for robots that were reset, and info maps each numeric key of the
-            robots' step infos to a (k, ...) array (nested dicts kept nested; 0 where a robot did not report it).
+            obs is the fresh observation for robots that were reset, and info maps each key of the step info to a
+            (k, ...) array (nested dicts kept nested).
         """
-        k = len(self.envs)
-        obs = np.empty((k, OBSERVATION_SIZE), np.float32)
-        reward = np.empty(k)
-        terminated = np.zeros(k, bool)
-        blowup = np.zeros(k, bool)
-        infos = []
-        for j, env in enumerate(self.envs):
-            self._start(self.robot_ids[j])
-            o, r, term, _, info = env.step(actions[j])
-            reward[j], terminated[j] = r, term
-            blowup[j] = bool(info.pop("physics_blowup", False))
-            if window_end:
-                o, _ = env.reset(seed=window_seed(self.seed, self.robot_ids[j], self.window + 1))
-            elif term:
-                o, _ = env.reset()  # in place: the robot's generator continues within the window
-            obs[j] = o
-            infos.append(info)
-            self._finish()
-        self._idle()
+        self.progress[1] = self.robot_ids[0]
+        obs, reward, terminated, _, info = self.batch.step(actions)
+        blowup = info.pop("physics_blowup")
         if window_end:
-            self.window += 1
-        truncated = np.full(k, bool(window_end))
-        return obs, reward, terminated, truncated, blowup, stack_infos(infos)
+            obs = self._reset_window(self.window + 1)
+        elif terminated.any():
+            done = np.flatnonzero(terminated)  # reset in place: their generators continue within the window
+            obs[done] = self.batch.reset(done, [self.generators[i] for i in done])
+        self._finish()
+        self._idle()
+        truncated = np.full(len(self.robot_ids), bool(window_end))
+        return obs, reward, terminated, truncated, blowup, info
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
-        self.envs = []
-
-
-def stack_infos(infos: list[dict]) -> dict:
-    """Per-robot step infos -> one dict of arrays with a leading robot axis (missing entries are 0)."""
-    out: dict = {}
-    n = len(infos)
-    for j, info in enumerate(infos):
-        _stack_into(out, info, j, n)
-    return out
-
-
-def _stack_into(out: dict, info: dict, j: int, n: int) -> None:
-    for key, value in info.items():
-        if isinstance(value, dict):
-            _stack_into(out.setdefault(key, {}), value, j, n)
-            continue
-        value = np.asarray(value)
-        if value.dtype.kind not in "biuf":
-            raise TypeError(f"step info {key!r} is {value.dtype} ({value!r}); only numbers and dicts of them stack")
-        if key not in out:
-            out[key] = np.zeros((n, *value.shape), bool if value.dtype == bool else np.float64)
-        out[key][j] = value
+        self.batch.close()
 
 
 def merge_infos(parts: list[dict], slices: list[range], num_robots: int) -> dict:

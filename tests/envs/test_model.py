@@ -70,10 +70,44 @@ def test_upper_body_torques_are_documented_estimates():
 def test_motor_model_follows_the_torque_speed_curve():
     """At rest the full command passes; at the no-load speed no torque pushes further; above it the motor brakes."""
     n = len(joints.JOINT_NAMES)
-    free = np.zeros((n, n))  # infinite inertia: the implicit correction vanishes and the plain DC law remains
-    stall, speed = joints.STALL_TORQUE, joints.NO_LOAD_SPEED
-    np.testing.assert_allclose(joints.motor_torque(stall, np.zeros(n), free, 1e-3), stall)
-    np.testing.assert_allclose(joints.motor_torque(stall, speed, free, 1e-3), 0.0, atol=1e-9)
-    assert np.all(joints.motor_torque(stall, 1.5 * speed, free, 1e-3) < 0)
-    np.testing.assert_allclose(joints.motor_torque(0.5 * stall, 0.25 * speed, free, 1e-3), 0.25 * stall)
-    assert np.all(np.abs(joints.motor_torque(10 * stall, -speed, free, 1e-3)) <= stall)
+    free = np.eye(n)[None]  # infinite inertia: the implicit correction vanishes and the plain DC law remains
+    full = np.ones(1)
+    stall, speed = joints.STALL_TORQUE[None], joints.NO_LOAD_SPEED[None]
+
+    def torque(command, velocity, strength=full):
+        return joints.motor_torque(command, velocity, free, strength)
+
+    np.testing.assert_allclose(torque(stall, np.zeros((1, n))), stall)
+    np.testing.assert_allclose(torque(stall, speed), 0.0, atol=1e-9)
+    assert np.all(torque(stall, 1.5 * speed) < 0)
+    np.testing.assert_allclose(torque(0.5 * stall, 0.25 * speed), 0.25 * stall)
+    assert np.all(np.abs(torque(10 * stall, -speed)) <= stall)
+
+
+def test_a_clamped_motor_is_weak_not_stiff():
+    """At strength s the motor gives s x stall at rest but still reaches the no-load speed: its damping scales too."""
+    n = len(joints.JOINT_NAMES)
+    free, weak = np.eye(n)[None], np.array([0.25])
+    stall, speed = joints.STALL_TORQUE[None], joints.NO_LOAD_SPEED[None]
+    np.testing.assert_allclose(joints.motor_torque(0.25 * stall, np.zeros((1, n)), free, weak), 0.25 * stall)
+    np.testing.assert_allclose(joints.motor_torque(0.25 * stall, speed, free, weak), 0.0, atol=1e-9)
+    assert np.all(np.abs(joints.motor_torque(stall, -speed, free, weak)) <= 0.25 * stall + 1e-12)
+    # Passive (zero command), a weak motor resists motion a quarter as much as a full-strength one.
+    np.testing.assert_allclose(
+        joints.motor_torque(np.zeros((1, n)), speed, free, weak),
+        0.25 * joints.motor_torque(np.zeros((1, n)), speed, free, np.ones(1)),
+    )
+
+
+def test_implicit_motor_solve_is_the_same_for_a_batch_and_for_each_robot():
+    """The batched motor model gives every robot bit for bit what it would get alone (no cross-robot mixing)."""
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(4, 32, 32))
+    inverse_inertia = a @ a.transpose(0, 2, 1) + 32 * np.eye(32)
+    strength, command, velocity = rng.uniform(0, 1, 4), rng.normal(size=(4, 32)), rng.normal(size=(4, 32))
+    together = joints.motor_torque(command, velocity, joints.motor_solve(inverse_inertia, strength, 1 / 180), strength)
+    for i in range(4):
+        one = slice(i, i + 1)
+        solve = joints.motor_solve(inverse_inertia[one], strength[one], 1 / 180)
+        alone = joints.motor_torque(command[one], velocity[one], solve, strength[one])
+        np.testing.assert_array_equal(alone[0], together[i])

@@ -1,0 +1,201 @@
+"""Checks that a physics setting is fit for training: the evidence behind `SimulationConfig`'s defaults.
+
+Each check plays the real env and returns numbers; tests run short versions with the same thresholds and the
+README's evidence table comes from `python -m repro.envs.physics_checks` (full lengths, every candidate setting).
+
+* resting drift: the root's displacement over 50 s of zero action after the start pose has settled;
+* random torques: episodes of uniform random actions at full torque (no clamp): blow-ups or non-finite states,
+  joint speeds as a multiple of each joint's no-load speed (p99.9 and max), joint-limit overshoot (rad);
+* scripted motions: open-loop joint-target scripts (a roll-over and a sit-up) played through a PD law on the
+  action, as a user's hand-written controller would; the fraction of start poses in which the motion succeeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
+from repro.envs.joints import JOINT_NAMES, NO_LOAD_SPEED
+from repro.envs.simulation import SimulationConfig
+from repro.envs.state import body_axis
+
+CONTROL_HZ = 60
+MAX_DRIFT = 0.01  # m over 50 s of rest
+MAX_SPEED_P999 = 1.3  # x no-load speed
+MAX_OVERSHOOT = 0.05  # rad beyond a joint limit
+
+
+def _zero_reward(state):
+    return np.zeros(state.num_robots)
+
+
+def _env(simulation: SimulationConfig, clamp: bool, steps: int) -> ICubDevelopEnv:
+    config = EnvConfig(episode_steps=steps, clamp=clamp, stagnation_steps=None, simulation=simulation, blowup_speed=1e9)
+    return ICubDevelopEnv(config, reward=_zero_reward)
+
+
+def resting_drift(simulation: SimulationConfig, seconds: float = 50.0, seed: int = 0, clamp: bool = True) -> float:
+    """Root displacement (m) over `seconds` of zero action, from the settled start pose."""
+    steps = int(seconds * CONTROL_HZ)
+    env = _env(simulation, clamp, steps + 1)
+    env.reset(seed=seed)
+    start = env.state.base_position[0].copy()
+    zero = np.zeros(len(JOINT_NAMES))
+    for _ in range(steps):
+        env.step(zero)
+    drift = float(np.linalg.norm(env.state.base_position[0] - start))
+    env.close()
+    return drift
+
+
+@dataclass
+class RandomTorqueReport:
+    episodes: int
+    steps: int
+    blowups: int  # episodes with a non-finite state or a speed above 50 m/s or rad/s
+    speed_p999: float  # x no-load speed, over every joint and step
+    speed_max: float
+    overshoot_max: float  # rad beyond the nearest joint limit
+
+
+def random_torques(simulation: SimulationConfig, episodes: int = 50, steps: int = 600, seed: int = 0):
+    """Episodes of uniform random actions at full torque: blow-ups, joint speeds and limit overshoot."""
+    env = _env(simulation, clamp=False, steps=steps + 1)
+    rng = np.random.default_rng(seed)
+    blowups, speeds, overshoot = 0, [], 0.0
+    for episode in range(episodes):
+        env.reset(seed=seed + episode)
+        lower, upper = env.sim.lower, env.sim.upper
+        for _ in range(steps):
+            env.step(rng.uniform(-1.0, 1.0, len(JOINT_NAMES)))
+            state = env.state
+            finite = all(np.all(np.isfinite(a)) for a in (state.body_position, state.joint_velocity))
+            if not finite or np.abs(state.joint_velocity).max() > 50 or np.abs(state.body_linear_velocity).max() > 50:
+                blowups += 1
+                break
+            q = state.joint_position[0]
+            speeds.append(np.abs(state.joint_velocity[0]) / NO_LOAD_SPEED)
+            overshoot = max(overshoot, float(np.max(np.maximum(q - upper, lower - q))))
+    env.close()
+    speeds = np.concatenate(speeds)
+    return RandomTorqueReport(episodes, steps, blowups, float(np.quantile(speeds, 0.999)), float(speeds.max()),
+                              overshoot)  # fmt: skip
+
+
+# Scripted motions: (seconds from the start, {joint: target angle rad}); `l_`/`r_` names, unnamed joints hold 0
+# (clipped into limits). Targets change at each key time; a PD law on the action tracks them.
+ROLL_OVER_SCRIPT = (
+    (0.0, {}),
+    # reach the right arm across the chest, lift and cross the right leg, turn the torso to the left
+    (0.5, {"r_shoulder_pitch": -1.5, "r_shoulder_roll": 0.3, "r_shoulder_yaw": 1.2, "r_hip_pitch": 1.2,
+           "r_hip_roll": 0.0, "r_hip_yaw": -1.0, "torso_yaw": 0.8, "torso_roll": 0.5, "neck_yaw": 0.8}),
+    # push with the left arm and leg while the right side swings over
+    (1.5, {"r_shoulder_pitch": -1.6, "r_shoulder_roll": 0.2, "r_shoulder_yaw": 1.4, "r_hip_pitch": 0.6,
+           "r_hip_yaw": -1.4, "l_shoulder_roll": 1.5, "l_hip_roll": 0.8, "torso_yaw": 0.87, "torso_roll": 0.52,
+           "torso_pitch": 0.6, "neck_yaw": 0.87}),
+    (3.0, {}),
+)  # fmt: skip
+SIT_UP_SCRIPT = (
+    (0.0, {}),
+    # arms forward, hips and torso flexed: the trunk comes up over the pelvis, legs straight on the ground
+    (0.3, {"l_shoulder_pitch": -1.5, "r_shoulder_pitch": -1.5, "torso_pitch": 1.2, "l_hip_pitch": 1.5,
+           "r_hip_pitch": 1.5, "neck_pitch": 0.38}),
+)  # fmt: skip
+SCRIPTS = {"roll_over": ROLL_OVER_SCRIPT, "sit_up": SIT_UP_SCRIPT}
+SCRIPT_SECONDS = {"roll_over": 5.0, "sit_up": 3.0}
+PD_GAIN = 8.0  # action per rad of error (saturates at 1/8 rad)
+PD_DAMPING = 0.4  # action per rad/s
+
+
+def _targets(script, lower: np.ndarray, upper: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    index = {name: i for i, name in enumerate(JOINT_NAMES)}
+    out = []
+    for start, joints in script:
+        q = np.zeros(len(JOINT_NAMES))
+        for name, value in joints.items():
+            q[index[name]] = value
+        out.append((start, np.clip(q, lower, upper)))
+    return out
+
+
+def script_succeeded(name: str, state) -> bool:
+    """Roll-over: the chest faces the ground. Sit-up: the spine is within 45 deg of vertical."""
+    if name == "roll_over":
+        return bool(body_axis(state, "chest", 2)[0, 2] < -0.5)
+    return bool(body_axis(state, "chest", 1)[0, 2] > np.cos(np.pi / 4))
+
+
+def scripted_motion(simulation: SimulationConfig, name: str, seed: int) -> bool:
+    """Play a scripted motion from the start pose of `seed` (clamp off); True if it reached its goal."""
+    steps = int(SCRIPT_SECONDS[name] * CONTROL_HZ)
+    env = _env(simulation, clamp=False, steps=steps + 1)
+    env.reset(seed=seed)
+    targets = _targets(SCRIPTS[name], env.sim.lower, env.sim.upper)
+    for t in range(steps):
+        target = [q for start, q in targets if start <= t / CONTROL_HZ][-1]
+        state = env.state
+        action = PD_GAIN * (target - state.joint_position[0]) - PD_DAMPING * state.joint_velocity[0]
+        env.step(np.clip(action, -1.0, 1.0))
+    succeeded = script_succeeded(name, env.state)
+    env.close()
+    return succeeded
+
+
+def success_rate(simulation: SimulationConfig, name: str, seeds) -> float:
+    return float(np.mean([scripted_motion(simulation, name, s) for s in seeds]))
+
+
+BEFORE = SimulationConfig(
+    physics_dt=1 / 240, substeps=4, solver_iterations=50, urdf_joint_damping=True, friction_anchor=False
+)
+CANDIDATES = {
+    "before: 240 Hz x 4, 50 iterations, URDF damping": BEFORE,
+    "240 Hz x 4, 20 iterations, no URDF damping, anchors": SimulationConfig(physics_dt=1 / 240, substeps=4),
+    "120 Hz x 2, URDF damping, no anchors": SimulationConfig(
+        physics_dt=1 / 120, substeps=2, urdf_joint_damping=True, friction_anchor=False
+    ),
+    "120 Hz x 2, no URDF damping, anchors": SimulationConfig(physics_dt=1 / 120, substeps=2),
+    "default: 180 Hz x 3, 20 iterations, no URDF damping, anchors": SimulationConfig(),
+}
+
+
+def report(simulation: SimulationConfig, episodes: int, seeds: int) -> dict:
+    """Every check of one setting at the given lengths, with the thresholds it is judged by."""
+    started = time.perf_counter()
+    rand = random_torques(simulation, episodes=episodes)
+    out = {
+        "resting_drift_m": max(resting_drift(simulation, seed=s) for s in range(3)),
+        "resting_drift_no_clamp_m": max(resting_drift(simulation, seed=s, clamp=False) for s in range(3)),
+        **{f"random_{k}": v for k, v in dataclasses.asdict(rand).items()},
+        **{f"{name}_success": success_rate(simulation, name, range(seeds)) for name in SCRIPTS},
+    }
+    out["passes"] = bool(out["resting_drift_m"] < MAX_DRIFT and rand.blowups == 0
+                         and rand.speed_p999 <= MAX_SPEED_P999 and rand.overshoot_max <= MAX_OVERSHOOT)  # fmt: skip
+    out["seconds"] = time.perf_counter() - started
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episodes", type=int, default=50, help="random-torque episodes of 600 steps")
+    parser.add_argument("--seeds", type=int, default=16, help="start poses per scripted motion")
+    parser.add_argument("--json", help="write the reports here")
+    args = parser.parse_args(argv)
+    reports = {}
+    for label, simulation in CANDIDATES.items():
+        reports[label] = report(simulation, args.episodes, args.seeds)
+        print(label, json.dumps(reports[label]), flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(reports, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
