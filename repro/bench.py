@@ -42,9 +42,13 @@ LEARNER_EPOCHS = 3  # rl_games epochs of the learner-share run; the first one is
 QUICK_LEARNER_ROBOTS = 4
 QUICK_LEARNER_EPOCHS = 2
 BENCH_EPISODE_STEPS = 10**9  # no window end inside a measurement
-TARGET_SINGLE_OVER_NAIVE = 4.0  # (b) / (a), contact-heavy, self-collision on
-TARGET_WORKER_SCALING = 1.7  # (c) 2 workers / (c) 1 worker
-TARGET_MEMORY_PER_ROBOT = 60.0  # MB
+TARGET_SINGLE_OVER_NAIVE = 1.2  # (b) / (a), contact-heavy, self-collision on
+TARGET_WORKER_SCALING = 1.8  # (c) 2 workers / (c) 1 worker
+TARGET_MEMORY_PER_ROBOT = 40.0  # MB
+TARGET_TRAIN_OVER_NAIVE = 1.2  # robot-steps/s of cpu-preset training (PPO included) / (a) contact
+TARGET_LEARNER_SHARE = 0.2  # of training wall time
+BATCH_ROBOTS = 16  # robots of the in-process batch row (a cpu-preset worker's share)
+QUICK_BATCH_ROBOTS = 2
 CASES = ("contact", "random")
 BUSY_LOAD = 0.5  # 1-minute load average above which the table warns that other work shared the cores
 
@@ -164,71 +168,45 @@ def measure_naive(seconds: float, self_collision: bool = False, seed: int = 0) -
     return result
 
 
-def make_reward(name: str):
-    """The reward the single-robot figure includes: the named structure when the rewards package exists."""
-    try:
-        from repro.rewards.structures import make_reward as make
-    except ImportError:
-        return None
-    return make(name)
-
-
 def measure_single(seconds: float, reward_name: str = "graph", seed: int = 0) -> dict[str, Any]:
     """(b): rates of `ICubDevelopEnv.step`, and where one contact-heavy step's time goes (ms)."""
     from repro.envs.icub_env import ICubDevelopEnv
+    from repro.rewards.structures import make_reward
 
-    reward = make_reward(reward_name)
-    env = ICubDevelopEnv(bench_env_config(), reward=reward or _zero_reward)
+    env = ICubDevelopEnv(bench_env_config(), reward=make_reward(reward_name))
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    breakdown = single_step_breakdown(env, seconds)
-    env.reset(seed=seed)
     rates = {case: _timed(env.step, _case_actions(case, (32,), rng), seconds) for case in CASES}
+    env.reset(seed=seed)
+    breakdown = step_breakdown(env.batch, lambda: np.zeros((1, 32)), seconds)
     env.close()
-    return {"rates": rates, "reward": reward_name if reward else "none (rewards package missing)",
-            "breakdown_ms": breakdown}  # fmt: skip
+    return {"rates": rates, "reward": reward_name, "breakdown_ms": breakdown}
 
 
-def _zero_reward(state):
-    return np.zeros(state.num_robots), {}
-
-
-def single_step_breakdown(env, seconds: float) -> dict[str, float]:
-    """Milliseconds per contact-heavy control step spent in each part of `ICubDevelopEnv.step`."""
-    import pybullet as p
-
-    from repro.envs.joints import motor_torque
-    from repro.envs.observation import build_observation
-
-    sim, c = env.sim, env.sim.client
-    substeps, dt = sim.config.substeps, sim.config.physics_dt
-    zero = np.zeros(len(sim.joint_ids))
-    state = sim.state()
-
-    def physics():
-        for _ in range(substeps):
-            p.setJointMotorControlArray(sim.robot, sim.joint_ids, p.TORQUE_CONTROL, forces=zero.tolist(),
-                                        physicsClientId=c)  # fmt: skip
-            p.stepSimulation(physicsClientId=c)
-
-    def motor_model():
-        inverse_inertia = sim.inverse_joint_inertia()
-        for _ in range(substeps):
-            qd = np.array([s[1] for s in p.getJointStates(sim.robot, sim.joint_ids, physicsClientId=c)])
-            motor_torque(zero, qd, inverse_inertia, dt)
-
-    parts = {
-        "physics": physics,
-        "motor_model": motor_model,
-        "state_readout": sim.state,
-        "observation": lambda: build_observation(state, env.config.ego_centric, env.config.cpg),
-        "reward": lambda: env.reward_function(state),
-    }
-    share = max(seconds / 4, 0.05)
-    out = {name: 1e3 / _timed(lambda _a, f=f: f(), lambda: zero, share) for name, f in parts.items()}
+def step_breakdown(batch, actions: Callable[[], np.ndarray], seconds: float) -> dict[str, float]:
+    """Milliseconds per robot-step in each part of the real `RobotBatch.step`, timed inside it."""
+    timer = batch.time_steps()
+    total = _timed(batch.step, actions, seconds / 2, on_start=timer.reset)
+    robots = batch.count
+    out = {part: ms / robots for part, ms in timer.milliseconds_per_step().items()}
     out["sum"] = sum(out.values())
-    out["env_step"] = 1e3 / _timed(env.step, lambda: zero, share)
+    out["step"] = 1e3 / (total * robots)
     return out
+
+
+def measure_batch(robots: int, seconds: float, seed: int = 0) -> dict[str, Any]:
+    """One worker's `RobotBatch` of `robots` flailing robots in this process: robot-steps/s and where they go."""
+    from gymnasium.utils import seeding
+
+    from repro.envs.batch import RobotBatch
+    from repro.rewards.structures import make_reward
+
+    batch = RobotBatch(robots, bench_env_config(), make_reward("graph"))
+    batch.reset(range(robots), [seeding.np_random(seed + i)[0] for i in range(robots)])
+    rng = np.random.default_rng(seed)
+    breakdown = step_breakdown(batch, _case_actions("random", (robots, 32), rng), seconds)
+    batch.close()
+    return {"robots": robots, "rate": 1e3 / breakdown["step"], "breakdown_ms": breakdown}
 
 
 def peak_rss_mb(pid: int) -> float:
@@ -253,7 +231,7 @@ def measure_vector(workers: int, robots: int, seconds: float, transport: str = "
     """
     from repro.envs.vector import VectorEnv
 
-    reward = "graph" if make_reward("graph") is not None else _zero_reward
+    reward = "graph"
     rng = np.random.default_rng(seed)
     with VectorEnv(robots, workers, bench_env_config(), reward=reward, seed=seed, transport=transport) as env:
         env.reset()
@@ -320,10 +298,12 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     env_s = sum(e[0] for e in counted)
     update_s = sum(e[2] for e in counted)
     total_s = sum(e[3] for e in counted)
+    robot_steps = preset.num_robots * preset.horizon_length * len(counted)
     return {"preset": preset.name, "robots": preset.num_robots, "workers": workers, "units": list(preset.units),
             "horizon_length": preset.horizon_length, "minibatch_size": preset.minibatch_size,
             "mini_epochs": preset.ppo.mini_epochs, "epochs_counted": len(counted), "env_step_s": env_s,
             "update_s": update_s, "total_s": total_s, "learner_share": 1.0 - env_s / total_s,
+            "robot_steps_per_s": robot_steps / total_s,
             "source": "repro.experiments.training.rl_games_params(cpu preset) run through rl_games Runner"}  # fmt: skip
 
 
@@ -350,7 +330,8 @@ def _ratio(a: float, b: float) -> float:
 
 
 def run(seconds: float, workers: int, robots: int, learner_robots: int | None = None,
-        learner_epochs: int = LEARNER_EPOCHS, log=print) -> dict[str, Any]:  # fmt: skip
+        learner_epochs: int = LEARNER_EPOCHS, batch_robots: int = BATCH_ROBOTS,
+        log=print) -> dict[str, Any]:  # fmt: skip
     """Every measurement of `repro bench`, as one JSON-ready dict."""
     started = time.perf_counter()
     results: dict[str, Any] = {"machine": machine_info(), "seconds_per_case": seconds}
@@ -358,6 +339,7 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         ("naive", lambda: measure_naive(seconds)),
         ("naive_self_collision", lambda: measure_naive(seconds, self_collision=True)),
         ("single", lambda: measure_single(seconds)),
+        ("batch", lambda: measure_batch(batch_robots, seconds)),
         ("vector_1", lambda: measure_vector(1, robots, seconds)),
         (f"vector_{workers}", lambda: measure_vector(workers, robots, seconds)),
         (f"vector_{workers}_pipe", lambda: measure_vector(workers, robots, seconds, "pipe", cases=("random",))),
@@ -386,6 +368,7 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         f"vector_{workers}_over_1_random": _ratio(rate(many, "random"), rate("vector_1", "random")),
         "shm_over_pipe_random": _ratio(rate(many, "random"), rate(f"{many}_pipe", "random")),
         "learner_share": results["learner"]["learner_share"],
+        "train_over_naive": _ratio(results["learner"]["robot_steps_per_s"], rate("naive", "contact")),
         "memory_per_robot_mb": memory,
     }
     ratios = results["ratios"]
@@ -394,7 +377,9 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         f"vector_{workers}_over_1_contact": _target(
             ratios[f"vector_{workers}_over_1_contact"], TARGET_WORKER_SCALING if workers == 2 else None, ">="
         ),
-        "memory_per_robot_mb": _target(memory, TARGET_MEMORY_PER_ROBOT, "<"),
+        "memory_per_robot_mb": _target(memory, TARGET_MEMORY_PER_ROBOT, "<="),
+        "train_over_naive": _target(ratios["train_over_naive"], TARGET_TRAIN_OVER_NAIVE, ">="),
+        "learner_share": _target(ratios["learner_share"], TARGET_LEARNER_SHARE, "<="),
     }
     results["wall_time_s"] = time.perf_counter() - started
     results["machine"]["load_average_at_end"] = list(os.getloadavg())
@@ -404,7 +389,7 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
 def _target(measured: float, target: float | None, relation: str) -> dict[str, Any]:
     if target is None:  # the scaling target is stated for 2 workers
         return {"measured": measured, "target": None, "met": None}
-    met = measured >= target if relation == ">=" else measured < target
+    met = measured >= target if relation == ">=" else measured <= target
     return {"measured": measured, "target": f"{relation} {target}", "met": bool(met)}
 
 
@@ -439,11 +424,15 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         "worker CPU utilization (contact): "
         + ", ".join(f"{k} {results[k]['worker_cpu_utilization']['contact']:.0%}" for k in ("vector_1", many)),
         f"shared memory / pipes: {r['shm_over_pipe_random']:.3f}x",
-        f"peak memory per robot: {r['memory_per_robot_mb']:.1f} MB (target < {TARGET_MEMORY_PER_ROBOT:.0f} MB)"
+        f"peak memory per robot: {r['memory_per_robot_mb']:.1f} MB (target <= {TARGET_MEMORY_PER_ROBOT:.0f} MB)"
         + _memory_model(results),
-        f"learner share of wall time ({results['learner']['preset']} preset, {results['learner']['robots']} robots): "
-        f"{r['learner_share']:.1%}",
-        "(b) step time, ms: " + ", ".join(f"{k} {v:.2f}" for k, v in results["single"]["breakdown_ms"].items()),
+        f"training ({results['learner']['preset']} preset, {results['learner']['robots']} robots, PPO included): "
+        f"{results['learner']['robot_steps_per_s']:.0f} robot-steps/s = {r['train_over_naive']:.2f}x (a) contact "
+        f"(target >= {TARGET_TRAIN_OVER_NAIVE}); learner share {r['learner_share']:.1%} "
+        f"(target <= {TARGET_LEARNER_SHARE:.0%})",
+        "(b) step time, ms: " + _parts(results["single"]["breakdown_ms"]),
+        f"one worker's batch of {results['batch']['robots']} flailing robots: {results['batch']['rate']:.0f} "
+        "robot-steps/s; ms per robot-step: " + _parts(results["batch"]["breakdown_ms"]),
         f"wall time {results['wall_time_s']:.0f} s",
     ]
     if m["load_average_at_start"][0] > BUSY_LOAD:
@@ -452,6 +441,10 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
             "multi-worker figures are lower bounds"
         )
     return "\n".join(lines)
+
+
+def _parts(breakdown: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.2f}" for k, v in breakdown.items())
 
 
 def _memory_model(results: dict[str, Any]) -> str:
@@ -483,8 +476,9 @@ def main(argv: list[str] | None = None) -> int:
     seconds = QUICK_SECONDS if args.quick else args.seconds
     learner_robots = QUICK_LEARNER_ROBOTS if args.quick else None
     learner_epochs = QUICK_LEARNER_EPOCHS if args.quick else LEARNER_EPOCHS
+    batch_robots = QUICK_BATCH_ROBOTS if args.quick else BATCH_ROBOTS
     print(f"repro bench: {seconds:g} s per case, {args.workers} workers, {robots} robots", flush=True)
-    results = run(seconds, args.workers, robots, learner_robots, learner_epochs)
+    results = run(seconds, args.workers, robots, learner_robots, learner_epochs, batch_robots)
     results["quick"] = args.quick
     print(format_table(results, args.workers, robots))
     if args.json is not None:

@@ -29,7 +29,12 @@ def test_json_has_every_rate_and_ratio(quick_run):
     assert ratios["vector_2_over_1_contact"] == pytest.approx(rate("vector_2", "contact") / rate("vector_1", "contact"))
     assert ratios["shm_over_pipe_random"] == pytest.approx(rate("vector_2", "random") / rate("vector_2_pipe", "random"))
     assert 0 < ratios["learner_share"] < 1
-    assert set(quick_run["targets"]) == {"single_over_naive_contact", "vector_2_over_1_contact", "memory_per_robot_mb"}
+    train = quick_run["learner"]["robot_steps_per_s"]
+    assert ratios["train_over_naive"] == pytest.approx(train / rate("naive", "contact"))
+    assert set(quick_run["targets"]) == {
+        "single_over_naive_contact", "vector_2_over_1_contact", "memory_per_robot_mb", "train_over_naive",
+        "learner_share",
+    }  # fmt: skip
     assert all(isinstance(t["met"], bool) for t in quick_run["targets"].values())
 
 
@@ -47,8 +52,9 @@ def test_memory_and_breakdown_are_plausible(quick_run):
     for key in ("vector_1", "vector_2"):
         assert all(0 < u < 1.1 for u in quick_run[key]["worker_cpu_utilization"].values())
     parts = quick_run["single"]["breakdown_ms"]
-    assert {"physics", "motor_model", "state_readout", "observation", "reward", "env_step"} <= set(parts)
-    assert parts["physics"] > 0 and parts["env_step"] > parts["physics"]
+    assert {"physics", "motor_model", "state_readout", "observation", "reward", "checks", "step"} <= set(parts)
+    assert parts["physics"] > 0 and parts["step"] > parts["physics"]
+    assert quick_run["batch"]["robots"] == 2 and quick_run["batch"]["breakdown_ms"]["physics"] > 0
 
 
 @pytest.mark.parametrize(

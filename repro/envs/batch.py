@@ -15,7 +15,7 @@ import numpy as np
 
 from repro.envs.joints import STALL_TORQUE
 from repro.envs.observation import OBSERVATION_SIZE, build_observation
-from repro.envs.simulation import Simulation, step_robots
+from repro.envs.simulation import Simulation, StepTimer, _untimed, step_robots
 from repro.envs.state import RobotState
 
 RewardFunction = Callable[[RobotState], Any]
@@ -55,6 +55,12 @@ class RobotBatch:
         self._stagnant = np.zeros(count, np.int64)
         self.observation = np.zeros((count, OBSERVATION_SIZE), np.float32)
         self.state: RobotState | None = None  # all k robots, after the last step or reset
+        self.timer = _untimed  # `time_steps()` swaps in a StepTimer
+
+    def time_steps(self) -> StepTimer:
+        """Start timing every part of `step` (for `repro bench`); returns the timer that sums them."""
+        self.timer = StepTimer()
+        return self.timer
 
     @property
     def count(self) -> int:
@@ -106,23 +112,31 @@ class RobotBatch:
         """
         if self.state is None:
             raise RuntimeError("call reset() before step()")
+        timer = self.timer
         clamp = self.config.clamp_coefficient(self.steps)
         command = np.clip(actions, -1.0, 1.0) * STALL_TORQUE * clamp[:, None]
-        step_robots(self.sims, command, clamp)
+        step_robots(self.sims, command, clamp, timer)
         self.steps += 1
-        state = RobotState.stack([sim.state() for sim in self.sims])
-        blowup = self._blown_up(state)
-        if blowup.any():
-            for f in dataclasses.fields(RobotState):
-                getattr(state, f.name)[blowup] = getattr(self.state, f.name)[blowup]
-        reward, info = self._reward(state)
+        with timer("state_readout"):
+            state = RobotState.stack([sim.state() for sim in self.sims])
+        with timer("checks"):
+            blowup = self._blown_up(state)
+            if blowup.any():
+                for f in dataclasses.fields(RobotState):
+                    getattr(state, f.name)[blowup] = getattr(self.state, f.name)[blowup]
+        with timer("reward"):
+            reward, info = self._reward(state)
         reward[blowup] = 0.0
-        terminated = self._update_stagnation(state) | blowup
+        with timer("checks"):
+            terminated = self._update_stagnation(state) | blowup
         truncated = self.steps >= self.config.episode_steps
-        observation = self._observe(state)
+        with timer("observation"):
+            observation = self._observe(state)
         observation[blowup] = self.observation[blowup]
         self.state, self.observation = state, observation
         info = {"clamp_coefficient": clamp, "physics_blowup": blowup, **info}
+        if timer is not _untimed:
+            timer.steps += 1
         return observation.copy(), reward, terminated, truncated, info
 
     def _reward(self, state: RobotState) -> tuple[np.ndarray, dict]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -245,7 +246,31 @@ class Simulation:
         self.client = None
 
 
-def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np.ndarray) -> np.ndarray:
+class StepTimer:
+    """Seconds spent in each named part of the step, summed (`repro bench` reads them; off by default)."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self.steps = 0
+
+    @contextlib.contextmanager
+    def __call__(self, part: str):
+        start = time.perf_counter()
+        yield
+        self.seconds[part] = self.seconds.get(part, 0.0) + time.perf_counter() - start
+
+    def milliseconds_per_step(self) -> dict[str, float]:
+        return {part: 1e3 * s / max(self.steps, 1) for part, s in self.seconds.items()}
+
+
+def _untimed(part: str):
+    return contextlib.nullcontext()
+
+
+def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np.ndarray, timer=_untimed) -> np.ndarray:
     """Advance every simulation one control step under `torque_command` (k, J) N m through the motor model.
 
     `strength` (k,) in [0, 1] scales the whole actuator (the clamp coefficient): its torque and its back-EMF damping,
@@ -253,17 +278,20 @@ def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np
     states once per physics step (the first from the last state read). Returns the mean applied torque (k, J).
     """
     config = sims[0].config
-    inverse_inertia = np.linalg.inv(np.stack([sim.mass_matrix() for sim in sims]))[:, 6:, 6:]  # joint block of M^-1
-    solve = joint_table.motor_solve(inverse_inertia, strength, config.physics_dt)
-    lower, upper = np.stack([sim.lower for sim in sims]), np.stack([sim.upper for sim in sims])
+    with timer("motor_model"):
+        inverse_inertia = np.linalg.inv(np.stack([sim.mass_matrix() for sim in sims]))[:, 6:, 6:]  # joint block
+        solve = joint_table.motor_solve(inverse_inertia, strength, config.physics_dt)
+        lower, upper = np.stack([sim.lower for sim in sims]), np.stack([sim.upper for sim in sims])
     applied = np.zeros_like(torque_command)
     for _ in range(config.substeps):
-        position, velocity = (np.stack(a) for a in zip(*(sim.joint_state() for sim in sims), strict=True))
-        torque = joint_table.motor_torque(torque_command, velocity, solve, strength)
-        torque = joint_table.limit_guard(torque, position, velocity, inverse_inertia, lower, upper,
-                                         config.physics_dt, strength)  # fmt: skip
-        for sim, tau in zip(sims, torque, strict=True):
-            sim.apply_and_step(tau)
+        with timer("motor_model"):
+            position, velocity = (np.stack(a) for a in zip(*(sim.joint_state() for sim in sims), strict=True))
+            torque = joint_table.motor_torque(torque_command, velocity, solve, strength)
+            torque = joint_table.limit_guard(torque, position, velocity, inverse_inertia, lower, upper,
+                                             config.physics_dt, strength)  # fmt: skip
+        with timer("physics"):
+            for sim, tau in zip(sims, torque, strict=True):
+                sim.apply_and_step(tau)
         applied += torque
     for sim in sims:
         sim.time += config.control_dt
