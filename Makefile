@@ -36,8 +36,10 @@ reproduce: $(STAMP)
 	$(BIN)/repro reproduce --preset $(PRESET) --results $(RESULTS)
 	$(MAKE) figures
 
+# PRESET given on the command line (make figures PRESET=cpu) or in the environment picks the preset to draw;
+# otherwise `repro figures` picks the largest preset with a complete episode.
 figures: $(STAMP)
-	$(BIN)/repro figures --results $(RESULTS) --out $(FIGURES)
+	$(BIN)/repro figures --results $(RESULTS) --out $(FIGURES) $(if $(filter file,$(origin PRESET)),,--preset $(PRESET))
 
 bench: $(STAMP)
 	$(BIN)/repro bench --json $(FIGURES)/bench.json

@@ -3,24 +3,121 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import os
 import sys
+import tempfile
 from pathlib import Path
 
+from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset
 from repro.experiments.registry import EXPERIMENTS
 
 DEFAULT_PRESET = "cpu"
+DEFAULT_RESULTS = "results"
+# Memory a run needs (process backend), from `repro bench`: a worker is ~50 MB plus ~31 MB per robot; the learner
+# (torch, rl_games, the network) ~400 MB plus its rollout buffers, ~4 KB per robot-step of one epoch.
+WORKER_MB, ROBOT_MB, LEARNER_MB, ROLLOUT_KB_PER_STEP = 50, 31, 400, 4
+MEMORY_FRACTION = 0.9  # of the memory available now
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: `repro run: error: ... (see repro run --help)`, exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def count(minimum: int):
+    """An argparse type: an integer of at least `minimum`."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+
+    parse.__name__ = "integer"  # argparse names the type in its messages
+    return parse
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 def _preset(args) -> Preset:
-    """The preset named on the command line, with --robots / --episodes applied; a changed preset is renamed."""
-    preset = PRESETS[args.preset]
-    changed = preset.with_overrides(num_robots=args.robots, episodes=args.episodes)
-    if changed != preset:
-        suffix = "".join(f"-{k}{v}" for k, v in (("robots", args.robots), ("episodes", args.episodes)) if v)
-        changed = dataclasses.replace(changed, name=preset.name + suffix)
-    return changed
+    """The preset named on the command line with --robots / --episodes / --workers applied.
+
+    Only a real change renames it (`cpu-robots16`): a flag equal to the preset's value is the preset itself. The
+    worker count is where the robots run, not what they compute, so it never renames.
+    """
+    base = PRESETS[args.preset]
+    wanted = (("robots", "num_robots", args.robots), ("episodes", "episodes", args.episodes))
+    changed = [(label, key, value) for label, key, value in wanted if value is not None and getattr(base, key) != value]
+    preset = base.with_overrides(**{key: value for _, key, value in changed})
+    if changed:
+        suffix = "".join(f"-{label}{value}" for label, _, value in changed)
+        preset = dataclasses.replace(preset, name=base.name + suffix)
+    workers = getattr(args, "workers", None)
+    if workers is not None and workers > preset.num_robots:
+        raise UsageError(f"--workers {workers} is more than the {preset.num_robots} robots: every worker needs at "
+                         f"least one robot; use --workers 1 to {preset.num_robots}")  # fmt: skip
+    if workers is None and preset.num_workers is not None and preset.num_workers > preset.num_robots:
+        workers = preset.num_robots  # the preset's default, fitted to fewer robots
+    return preset if workers is None else dataclasses.replace(preset, num_workers=workers)
+
+
+def _check_memory(preset: Preset, backend: str) -> None:
+    """Refuse up front a run this machine cannot hold, rather than swap for minutes and fail."""
+    if backend != "process":
+        return  # Ray actors run on the cluster's machines
+    workers = preset.num_workers or min(_cores(), preset.num_robots)
+    needed = (LEARNER_MB + workers * WORKER_MB + preset.num_robots * ROBOT_MB
+              + preset.horizon_length * preset.num_robots * ROLLOUT_KB_PER_STEP / 1024)  # fmt: skip
+    available = _available_mb()
+    if available is not None and needed > MEMORY_FRACTION * available:
+        raise ReproError(
+            f"{preset.num_robots} robots need about {_size(needed)} of memory ({ROBOT_MB} MB per robot, {WORKER_MB} MB "
+            f"per worker, {LEARNER_MB} MB for the learner); this machine has {_size(available)} available: use fewer "
+            "--robots, or --backend ray on a cluster"
+        )
+
+
+def _available_mb() -> float | None:
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES") / 2**20
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _size(mb: float) -> str:
+    return f"{mb / 2**20:,.1f} TB" if mb >= 2**20 else f"{mb / 1024:,.1f} GB" if mb >= 1024 else f"{mb:.0f} MB"
+
+
+def _check_writable(folder: Path, what: str) -> None:
+    """The folder exists (created if needed) and accepts files; else one line saying why."""
+    if folder.exists() and not folder.is_dir():
+        raise ReproError(f"{what} {folder} is a file, not a folder: pass another path")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        raise ReproError(f"cannot write {what} in {folder}: {error.strerror or error}") from None
 
 
 def _spec(args, name: str):
@@ -31,24 +128,79 @@ def _spec(args, name: str):
         from repro.rewards.structures import load_structure
 
         if experiment.is_deployment:
-            raise ValueError(f"--reward-graph trains a new policy; {name!r} deploys the trained full policy")
-        structure = load_structure(args.reward_graph)
+            raise UsageError(f"--reward-graph trains a new policy; {name!r} deploys the trained full policy")
+        try:
+            structure = load_structure(args.reward_graph)
+        except ValueError as error:  # load_structure's way of naming the file and the problem
+            raise ReproError(str(error)) from None
         experiment = dataclasses.replace(experiment, name=f"{name}-{structure.name}", reward=structure,
                                          summary=f"{experiment.summary}; reward graph {args.reward_graph}")  # fmt: skip
     return RunSpec(experiment, _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
 
 
+def _same_command(args, name: str, resume: bool = True) -> str:
+    """The `repro run` command for this run (to quote in messages), with the user's own options."""
+    parts = ["repro run", name, "--preset", args.preset]
+    for flag, value in (("--robots", args.robots), ("--episodes", args.episodes), ("--workers", args.workers)):
+        if value is not None:
+            parts += [flag, str(value)]
+    if args.seed:
+        parts += ["--seed", str(args.seed)]
+    if args.results != DEFAULT_RESULTS:
+        parts += ["--results", str(args.results)]
+    if getattr(args, "reward_graph", None):
+        parts += ["--reward-graph", str(args.reward_graph)]
+    return " ".join(parts + (["--resume"] if resume else []))
+
+
+def _import_training():
+    """Import the trainer with standard output muted: PyBullet prints its build time when it loads."""
+    from repro.experiments import runs
+
+    with runs.quiet_output(Path(os.devnull)):
+        import repro.experiments.training  # noqa: F401
+
+
 def run_one(args, name: str) -> dict:
+    """Validate everything up front (arguments, memory, the checkpoint a deployment plays, the results folder)."""
+    _import_training()
     spec = _spec(args, name)
+    _check_memory(spec.preset, spec.backend)
+    trained = _trained_checkpoint(args, spec) if spec.experiment.is_deployment else None
+    _check_writable(spec.results_dir, "results")
     print(f"{name}: preset {spec.preset.name} ({spec.preset.num_robots} robots, {spec.preset.episodes} episodes), "
           f"seed {spec.seed}, results in {spec.path}", file=sys.stderr)  # fmt: skip
-    if spec.experiment.is_deployment:
-        from repro.experiments.evaluation import evaluate
-
-        return evaluate(spec, progress=not args.quiet)
+    if trained is not None:
+        return _deploy(args, spec, trained)
     from repro.experiments.training import train
 
-    return train(spec, resume=args.resume, progress=not args.quiet)
+    return train(spec, resume=args.resume, progress=not args.quiet, allow_code_change=args.allow_code_change)
+
+
+def _trained_checkpoint(args, spec) -> Path:
+    """The finished checkpoint a deployment test plays, or one line saying which command makes it."""
+    from repro.experiments.training import latest_checkpoint
+
+    trained = dataclasses.replace(spec, experiment=EXPERIMENTS[spec.experiment.evaluates])
+    found = latest_checkpoint(trained)
+    if found is None or found[0] < spec.preset.episodes:
+        raise ReproError(
+            f"{spec.experiment.name} plays the trained {trained.experiment.name} policy, and {trained.checkpoint_dir} "
+            f"holds no finished one: run `{_same_command(args, trained.experiment.name, resume=False)}` first"
+        )
+    return found[1]
+
+
+def _deploy(args, spec, checkpoint: Path) -> dict:
+    from repro.experiments import runs
+    from repro.experiments.evaluation import evaluate
+
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(runs.run_lock(spec.path))
+        stop = stack.enter_context(runs.StopSignals(shield_children=spec.backend == "process"))
+        stack.enter_context(runs.quiet_output(runs.log_path(spec.path)))
+        stack.enter_context(runs.guarded(spec.writer, stop))
+        return evaluate(spec, progress=not args.quiet, checkpoint=checkpoint)
 
 
 def cmd_list(args) -> int:
@@ -64,6 +216,13 @@ def cmd_list(args) -> int:
 def cmd_run(args) -> int:
     meta = run_one(args, args.name)
     print(f"{args.name}: {meta['status']}, {meta.get('steps_per_second') or 0:,.0f} robot-steps/s")
+    if not EXPERIMENTS[args.name].is_deployment:
+        from repro.experiments import runs
+        from repro.experiments.training import RunSpec
+
+        spec: RunSpec = _spec(args, args.name)
+        print(f"checkpoints in {spec.checkpoint_dir}; rl_games' output, TensorBoard summaries and its own final "
+              f"last_*.pth (unused here) in {runs.log_path(spec.path).parent}", file=sys.stderr)  # fmt: skip
     return 0
 
 
@@ -77,24 +236,44 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_figures(args) -> int:
+    from repro.plots import drawable_preset, stale_figures
     from repro.plots.figures import main as draw_figures
-    from repro.results import ResultsError
+    from repro.results import load_results
 
-    try:
-        written = draw_figures(Path(args.results), Path(args.out))
-    except ResultsError as error:
-        print(f"repro figures: {error}", file=sys.stderr)
-        return 1
+    _check_writable(Path(args.out), "figures")
+    preset = args.preset or drawable_preset(load_results(args.results))
+
+    def log(line: str) -> None:
+        print(line.replace("pass preset= to draw those", "pass --preset NAME to draw those"), file=sys.stderr)
+
+    written = draw_figures(Path(args.results), Path(args.out), preset=preset, log=log)
     for path in written:
         print(path)
+    stale = stale_figures(Path(args.out), written)
+    if stale and args.prune:
+        for path in stale:
+            path.unlink()
+        print(f"removed {len(stale)} stale figure(s): {', '.join(str(p) for p in stale)}", file=sys.stderr)
+    elif stale:
+        print(f"stale, not redrawn (their results are not at this preset): {', '.join(str(p) for p in stale)}; "
+              "--prune removes them", file=sys.stderr)  # fmt: skip
     return 0
 
 
 def cmd_render(args) -> int:
-    from repro.experiments.rendering import render_policy
+    from repro.experiments.rendering import check_checkpoint, render_policy, run_of_checkpoint
 
-    for path in render_policy(Path(args.checkpoint), EXPERIMENTS[args.experiment], PRESETS[args.preset],
-                              Path(args.out), steps=args.steps, seed=args.seed,
+    checkpoint = Path(args.checkpoint)
+    check_checkpoint(checkpoint)
+    found = run_of_checkpoint(checkpoint)  # (experiment, preset, seed) of the run folder it was saved in
+    if found is None and (args.experiment is None or args.preset is None):
+        print(f"repro render: {checkpoint} is not in a run folder with a run.json; playing it as experiment "
+              f"{args.experiment or 'full'} at preset {args.preset or DEFAULT_PRESET}", file=sys.stderr)  # fmt: skip
+    experiment, preset, seed = found or (EXPERIMENTS["full"], PRESETS[DEFAULT_PRESET], 0)
+    experiment = EXPERIMENTS[args.experiment] if args.experiment else experiment
+    preset = PRESETS[args.preset] if args.preset else preset
+    seed = seed if args.seed is None else args.seed
+    for path in render_policy(checkpoint, experiment, preset, Path(args.out), steps=args.steps, seed=seed,
                               stochastic=args.stochastic):  # fmt: skip
         print(path)
     return 0
@@ -107,19 +286,23 @@ def cmd_bench(argv: list[str]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="repro", description=__doc__)
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = Parser(prog="repro", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
 
     commands.add_parser("list", help="experiment names and presets, one line each").set_defaults(func=cmd_list)
 
     def training_options(p):
         p.add_argument("--preset", default=DEFAULT_PRESET, choices=list(PRESETS))
-        p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--robots", type=int, help="override the preset's number of robots")
-        p.add_argument("--episodes", type=int, help="override the preset's number of episodes")
-        p.add_argument("--results", default="results", help="results folder (default: results)")
+        p.add_argument("--seed", type=count(0), default=0)
+        p.add_argument("--robots", type=count(1), help="override the preset's number of robots")
+        p.add_argument("--episodes", type=count(1), help="override the preset's number of episodes")
+        p.add_argument("--workers", type=count(1), help="simulation worker processes (default: the preset's, else "
+                       "one per core); does not change the results or the run folder")  # fmt: skip
+        p.add_argument("--results", default=DEFAULT_RESULTS, help="results folder (default: results)")
         p.add_argument("--backend", default="process", choices=["process", "ray"], help="simulation workers")
         p.add_argument("--ray-address", help="Ray cluster to join (default: RAY_ADDRESS, else a local Ray)")
+        p.add_argument("--allow-code-change", action="store_true",
+                       help="resume a run started with another code version (recorded in run.json)")  # fmt: skip
         p.add_argument("--quiet", action="store_true", help="no progress line")
 
     run = commands.add_parser("run", help="train (or deploy-test) one experiment by name")
@@ -134,17 +317,20 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.set_defaults(func=cmd_reproduce)
 
     figures = commands.add_parser("figures", help="redraw figures/ from results/ only")
-    figures.add_argument("--results", default="results")
+    figures.add_argument("--results", default=DEFAULT_RESULTS)
     figures.add_argument("--out", default="figures")
+    figures.add_argument("--preset", help="draw this preset's runs (default: the largest preset with a complete "
+                         "episode, e.g. cpu-episodes6)")  # fmt: skip
+    figures.add_argument("--prune", action="store_true", help="remove figures the results no longer draw")
     figures.set_defaults(func=cmd_figures)
 
     render = commands.add_parser("render", help="play a checkpoint headless: filmstrip PNG and GIF")
     render.add_argument("--checkpoint", required=True)
-    render.add_argument("--experiment", default="full", choices=list(EXPERIMENTS))
-    render.add_argument("--preset", default=DEFAULT_PRESET, choices=list(PRESETS))
+    render.add_argument("--experiment", choices=list(EXPERIMENTS), help="default: the checkpoint's run folder's")
+    render.add_argument("--preset", choices=list(PRESETS), help="default: the checkpoint's run folder's")
     render.add_argument("--out", default="figures")
-    render.add_argument("--steps", type=int, default=None, help="control steps to play (default: one episode)")
-    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--steps", type=count(1), default=None, help="control steps to play (default: one episode)")
+    render.add_argument("--seed", type=count(0), default=None, help="default: the checkpoint's run's seed")
     render.add_argument("--stochastic", action="store_true", help="sample actions as in training (default: mean)")
     render.set_defaults(func=cmd_render)
 
@@ -152,16 +338,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stopped(args, argv: list[str], stop: RunInterrupted) -> str:
+    """What a stopped run keeps and the command that continues it."""
+    again = " ".join(["repro", *argv])
+    if args.command == "run" and "--resume" not in argv:
+        again += " --resume"
+    return (f"stopped by {stop}: the rows of finished epochs are kept and run.json says interrupted; "
+            f"`{again}` continues it")  # fmt: skip
+
+
+def _user_error(error: BaseException) -> bool:
+    """Errors of the project's own types that a user causes: a results file, a worker that died or hung."""
+    if isinstance(error, ReproError):
+        return True
+    for module, name in (("repro.results", "ResultsError"), ("repro.envs.vector", "WorkerError")):
+        kind = getattr(sys.modules.get(module), name, None)  # not imported: cannot be the error
+        if kind is not None and isinstance(error, kind):
+            return True
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["bench"]:
         return cmd_bench(argv[1:])
     args = build_parser().parse_args(argv)
+    where = f"repro {args.command}"
     try:
         return args.func(args)
-    except (FileExistsError, FileNotFoundError, ValueError) as error:
-        print(f"repro {args.command}: {error}", file=sys.stderr)
-        return 1
+    except RunInterrupted as stop:
+        print(f"{where}: {_stopped(args, argv, stop)}", file=sys.stderr)
+        return stop.exit_status
+    except KeyboardInterrupt:  # before a run had set up its own handling
+        print(f"{where}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as error:
+        if not _user_error(error):
+            raise  # a bug: keep the traceback
+        first, *rest = str(error).strip().splitlines() or [type(error).__name__]
+        log = getattr(error, "repro_log", None)  # set by runs.quiet_output, which saved the whole message there
+        more = f" (the whole message is in {log})" if rest and log else "".join(f"\n  {line}" for line in rest)
+        print(f"{where}: {first}{more}", file=sys.stderr)
+        return getattr(error, "exit_status", 1)
 
 
 if __name__ == "__main__":

@@ -213,6 +213,12 @@ class _SharedArrays:
 
 def _worker_main(index, conn, robot_ids, env_config, reward, seed, progress_buffer, shared_buffer) -> None:
     """Body of one worker process: build the robots, then serve reset/step/close commands until told to stop."""
+    # Stopping is the parent's job (it closes its workers): a Ctrl-C to the whole process group is ignored here, a
+    # SIGTERM (the group's, or multiprocessing's at exit) ends the worker at once without a traceback. A training
+    # parent starts workers with both blocked (repro.experiments.runs.StopSignals), so none is lost before this.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: os._exit(128 + signal.SIGTERM))
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
     progress = np.frombuffer(progress_buffer, np.int64)
     progress[0] += 1  # alive: the imports are done
     shared = _SharedArrays(shared_buffer, len(robot_ids)) if shared_buffer is not None else None
@@ -505,7 +511,9 @@ class VectorEnv:
 
     def _live_pool(self):
         if self._pool is None:
-            raise RuntimeError("the vector env is closed (or a worker failed and every worker was shut down)")
+            from repro.errors import EnvClosedError  # a RuntimeError too
+
+            raise EnvClosedError("the vector env is closed (or a worker failed and every worker was shut down)")
         return self._pool
 
     def _call(self, method: str, *args):

@@ -2,16 +2,76 @@
 
 from __future__ import annotations
 
+import dataclasses
+import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from repro.experiments.presets import Preset
-from repro.experiments.registry import Experiment
+from repro.errors import CheckpointError
+from repro.experiments.presets import PPOSettings, Preset
+from repro.experiments.registry import EXPERIMENTS, Experiment
 
 GIF_EVERY = 6  # control steps between GIF frames (10 frames per simulated second)
 GIF_FPS = 10
+
+
+def run_of_checkpoint(checkpoint: Path) -> tuple[Experiment, Preset, int] | None:
+    """(experiment, preset, seed) of the run folder a checkpoint was saved in (`<run>/checkpoints/*.pth`), if any.
+
+    Read from its run.json, so renamed presets (`cpu-episodes6`) and custom reward graphs come back exactly.
+    """
+    from repro.results import ResultsError, read_run
+
+    folder = Path(checkpoint).parent.parent
+    if Path(checkpoint).parent.name != "checkpoints" or not (folder / "run.json").is_file():
+        return None
+    try:
+        meta = read_run(folder)
+        config = meta["config"]
+        return _experiment(meta["experiment"], config["experiment"]), _preset(config["preset"]), int(meta["seed"])
+    except (ResultsError, KeyError, TypeError, ValueError):
+        return None  # an older or foreign run.json: the caller falls back to named defaults
+
+
+def _preset(fields: dict[str, Any]) -> Preset:
+    known = {f.name for f in dataclasses.fields(Preset)}
+    values = {k: v for k, v in fields.items() if k in known}
+    values["units"] = tuple(values["units"])
+    values["ppo"] = PPOSettings(**values["ppo"])
+    return Preset(**values)
+
+
+def _experiment(name: str, fields: dict[str, Any]) -> Experiment:
+    if name in EXPERIMENTS:
+        return EXPERIMENTS[name]
+    from repro.rewards.structures import Edge, RewardStructure  # a custom reward graph, stored in full
+
+    known = {f.name for f in dataclasses.fields(Experiment)}
+    values = {k: v for k, v in fields.items() if k in known}
+    values["tags"] = tuple(values.get("tags", ()))
+    reward = values.get("reward")
+    if isinstance(reward, dict):
+        values["reward"] = RewardStructure(reward["name"], tuple(reward["roots"]),
+                                           tuple(Edge(**edge) for edge in reward["edges"]))  # fmt: skip
+    return Experiment(**values)
+
+
+def check_checkpoint(checkpoint: Path) -> None:
+    """Refuse, in one line, a checkpoint that is missing, truncated or not an rl_games checkpoint."""
+    if not checkpoint.is_file():
+        raise CheckpointError(f"checkpoint {checkpoint} does not exist" if not checkpoint.exists()
+                              else f"checkpoint {checkpoint} is a folder, not a .pth file")  # fmt: skip
+    try:
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    except Exception as error:  # whatever fails to parse in the user's file is that file's problem
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0].split(". ")[0]
+        raise CheckpointError(f"{checkpoint} is not a readable checkpoint (truncated, or not a .pth file): {reason}"
+                              ) from None  # fmt: skip
+    if not isinstance(state, dict) or "model" not in state:
+        raise CheckpointError(f"{checkpoint} is not an rl_games checkpoint (it holds no 'model' weights)")
 
 
 def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_dir: Path,
@@ -26,15 +86,23 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from repro.envs.icub_env import ICubDevelopEnv
-    from repro.experiments.evaluation import load_policy
-    from repro.experiments.training import RunSpec, env_config
-    from repro.rewards.skills import PASSING_SCORES
-    from repro.rewards.structures import make_reward
+    from repro.experiments.runs import quiet_output
 
-    if not checkpoint.exists():
-        raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
-    player = load_policy(RunSpec(experiment, preset, seed), checkpoint)
+    check_checkpoint(checkpoint)
+    # PyBullet prints its build time when it loads, rl_games the network it builds and the file it reads.
+    with quiet_output(Path(os.devnull)):
+        from repro.envs.icub_env import ICubDevelopEnv
+        from repro.experiments.evaluation import load_policy
+        from repro.experiments.training import RunSpec, env_config
+        from repro.rewards.skills import PASSING_SCORES
+        from repro.rewards.structures import make_reward
+
+        try:
+            player = load_policy(RunSpec(experiment, preset, seed), checkpoint)
+        except RuntimeError as error:  # load_state_dict: the weights do not fit the preset's network
+            reason = str(error).strip().splitlines()[0]
+            raise CheckpointError(f"{checkpoint} does not fit the network of preset {preset.name!r} (pass the "
+                                  f"--preset it was trained at): {reason}") from None  # fmt: skip
     torch.manual_seed(seed)  # sampled actions replay with the same seed
     env = ICubDevelopEnv(env_config(experiment, preset), reward=make_reward(experiment.reward), render_mode="rgb_array")
     steps = steps or preset.episode_steps

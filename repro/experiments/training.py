@@ -19,6 +19,8 @@ from rl_games.common.algo_observer import AlgoObserver
 
 from repro.envs.icub_env import EnvConfig
 from repro.envs.simulation import SimulationConfig
+from repro.errors import ReproError
+from repro.experiments import runs
 from repro.experiments.presets import Preset
 from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder, structure_passing_scores
 from repro.experiments.registry import Experiment
@@ -26,6 +28,7 @@ from repro.results import RunWriter, run_dir
 
 RL_GAMES_ENV = "repro_icub"
 CHECKPOINTS = "checkpoints"
+PROGRESS_WARMUP_EPOCHS = 3  # the first epochs include start-up: no rate or time left before they are done
 VERSIONED_PACKAGES = ("repro", "torch", "rl-games", "pybullet", "gymnasium", "numpy", "pandas", "icub-models", "ray")
 
 
@@ -290,39 +293,72 @@ def _numpy(value) -> np.ndarray:
     return np.asarray(value)
 
 
-def train(spec: RunSpec, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+def run_fingerprint(spec: RunSpec) -> dict[str, Any]:
+    """What decides the rows a run writes (see `runs.fingerprint`); stored in run.json, compared on resume."""
+    from repro.rewards.skills import PASSING_SCORES
+
+    code = {"git_commit": git_commit(), "repro": versions()["repro"]}
+    return runs.fingerprint(spec.preset, spec.experiment, env_config(spec.experiment, spec.preset), PASSING_SCORES,
+                            code)  # fmt: skip
+
+
+def train(spec: RunSpec, resume: bool = False, progress: bool = True,
+          allow_code_change: bool = False) -> dict[str, Any]:  # fmt: skip
     """Train one experiment at one preset; returns the final run metadata.
 
     A finished run is not retrained. An unfinished one needs `resume=True`: it restarts from the last per-episode
     checkpoint after dropping the rows of the episodes that follow it, so no row is lost or written twice.
+
+    The run folder is locked while this runs (a second process is refused, naming this one's PID). Resuming, or
+    asking again for a finished run, with another configuration is refused naming each differing field;
+    `allow_code_change` lets a resume cross code versions (recorded in run.json's `code_history`). SIGINT and
+    SIGTERM stop the run between two steps: run.json says `interrupted` and `RunInterrupted` is raised.
+    rl_games' output goes to `<run>/rl_games/output.log`.
     """
+    if spec.experiment.is_deployment:
+        raise ReproError(f"{spec.experiment.name!r} is a deployment experiment: evaluate it, do not train it")
+    requested = run_fingerprint(spec)
+    with runs.run_lock(spec.path) as lock:
+        writer = spec.writer
+        start_episode, checkpoint, extra = 0, None, {"fingerprint": requested}
+        if writer.run_path.exists():
+            meta = writer.read_run()
+            if meta["status"] == "finished":
+                runs.check_same_config(meta, requested, writer.path, resuming=False)
+                return meta
+            found = latest_checkpoint(spec)
+            if not resume:
+                runs.refuse_unfinished(writer.path, meta, lock, found[0] if found else None)
+            crossed = runs.check_same_config(meta, requested, writer.path, True, allow_code_change)
+            if found is not None:
+                start_episode, checkpoint = found
+            history = list(meta.get("code_history") or []) + ([{"from_episode": start_episode, "changes": crossed}]
+                                                               if crossed else [])  # fmt: skip
+            if history:
+                extra["code_history"] = history
+        with runs.StopSignals(shield_children=spec.backend == "process") as stop, \
+                runs.quiet_output(runs.log_path(writer.path)), runs.guarded(writer, stop):  # fmt: skip
+            return _train_from(spec, start_episode, checkpoint, progress, extra)
+
+
+def _train_from(spec: RunSpec, start_episode: int, checkpoint: Path | None, progress: bool,
+                extra: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """The training itself, in a locked run folder, from `start_episode` (and its checkpoint, if any)."""
     from rl_games.torch_runner import Runner
 
     import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
-    if spec.experiment.is_deployment:
-        raise ValueError(f"{spec.experiment.name!r} is a deployment experiment: evaluate it, do not train it")
+
     writer = spec.writer
-    start_episode, checkpoint = 0, None
-    if writer.run_path.exists():
-        status = writer.read_run()["status"]
-        if status == "finished":
-            return writer.read_run()
-        if not resume:
-            raise FileExistsError(
-                f"{writer.path} holds an unfinished run (status {status}); pass --resume to continue it "
-                "or remove the folder to start over"
-            )
-        found = latest_checkpoint(spec)
-        if found is not None:
-            start_episode, checkpoint = found
     writer.truncate(start_episode)
 
     params = rl_games_params(spec, start_episode)
-    writer.write_run(run_metadata(spec, params, "running", episodes_done=start_episode, started=time.time()))
+    writer.write_run(run_metadata(spec, params, "running", episodes_done=start_episode, started=time.time(),
+                                  **extra))  # fmt: skip
     recorder = EpisodeRecorder(writer, spec.preset.num_robots, spec.preset.episode_steps,
                                spec.preset.horizon_length, structure_passing_scores(spec.experiment.reward),
                                spec.preset.episodes,
                                start_episode=start_episode, progress=progress)  # fmt: skip
+    recorder.progress.warm_up(PROGRESS_WARMUP_EPOCHS * spec.preset.horizon_length * spec.preset.num_robots)
     observer = TrainingObserver(spec, recorder, start_episode)
     runner = Runner(algo_observer=observer)
     runner.load({"params": params})

@@ -4,7 +4,16 @@ The experiment groupings below mirror the registry's fixed names (repro.experime
 drawing figures stays import-light; `repro.plots.figures.main` draws every figure it has data for.
 """
 
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 from repro.results import SKILL_ORDER
+
+if TYPE_CHECKING:
+    from repro.results import Results
 
 TRAINING_EXPERIMENTS = ("full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp")
 STRUCTURE_ABLATIONS = ("single", "sum", "linear", "tree")  # drawn against "full" on shared axes
@@ -49,8 +58,41 @@ EXPERIMENT_COLOURS = {
     "deploy-no-clamp": "#d62728",
 }
 
+# What `repro figures` draws from results (structure diagrams need none; render's and bench's files are not its own).
+DRAWN_FROM_RESULTS = ("training_*.png", "ablation_*.png", "deployment*.png", "*.md")
+
+
+def drawable_preset(results: Results) -> str | None:
+    """The preset to draw when none is named: among presets with a complete episode, the preferred one.
+
+    Presets rank by their base name (`paper`, `cpu`, `smoke`, then others; `cpu-episodes6` ranks as `cpu`), then by
+    how many episode rows they hold. A run started and stopped before its first episode ended has nothing to draw,
+    so it never hides results beside it. None when no run has a complete episode.
+    """
+    from repro.plots.figures import PRESET_PREFERENCE
+
+    rows = results.episodes["preset"].value_counts()
+    if rows.empty:
+        return None
+
+    def rank(preset: str) -> tuple:
+        base = preset.split("-")[0]
+        order = PRESET_PREFERENCE.index(base) if base in PRESET_PREFERENCE else len(PRESET_PREFERENCE)
+        return order, -int(rows[preset]), preset
+
+    return min(rows.index, key=rank)
+
+
+def stale_figures(out_dir: Path, written: Iterable[Path]) -> list[Path]:
+    """Files in `out_dir` that `repro figures` draws from results but did not draw this time."""
+    fresh = {Path(p).resolve() for p in written}
+    found = {p for pattern in DRAWN_FROM_RESULTS for p in Path(out_dir).glob(pattern)}
+    return sorted(p for p in found if p.resolve() not in fresh)
+
+
 __all__ = [
     "DEPLOYMENT_EXPERIMENTS",
+    "DRAWN_FROM_RESULTS",
     "EXPERIMENT_COLOURS",
     "EXPERIMENT_TITLES",
     "REFERENCE_EXPERIMENT",
@@ -58,4 +100,6 @@ __all__ = [
     "SKILL_LABELS",
     "STRUCTURE_ABLATIONS",
     "TRAINING_EXPERIMENTS",
+    "drawable_preset",
+    "stale_figures",
 ]

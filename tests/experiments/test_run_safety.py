@@ -1,0 +1,198 @@
+"""Safe to run twice, honest to resume: the run-folder lock, stop signals, the resume check and figure selection.
+
+Real `repro run full --preset smoke` processes throughout (a whole run takes seconds).
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from repro.experiments import runs
+from repro.experiments.presets import SMOKE
+from repro.experiments.registry import EXPERIMENTS
+
+REPO = Path(__file__).resolve().parents[2]
+RUN = Path("full") / "smoke-seed0"
+TIMEOUT = 300
+
+
+def repro(*args, **options) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "repro.cli", *map(str, args)], cwd=REPO, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **options)  # fmt: skip
+
+
+def smoke(results, *extra, **options) -> subprocess.Popen:
+    return repro("run", "full", "--preset", "smoke", "--results", results, "--quiet", *extra, **options)
+
+
+def finish(process: subprocess.Popen) -> tuple[int, str]:
+    _, err = process.communicate(timeout=TIMEOUT)
+    return process.returncode, err
+
+
+def wait_for(path: Path, process: subprocess.Popen) -> None:
+    deadline = time.monotonic() + TIMEOUT
+    while not path.exists():
+        assert process.poll() is None, f"the run ended before {path} appeared: {process.communicate()[1]}"
+        assert time.monotonic() < deadline, f"{path} did not appear"
+        time.sleep(0.05)
+
+
+def workers(pid: int) -> list[int]:
+    """The simulation workers among a process's children (not multiprocessing's resource tracker)."""
+    found = [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    return [p for p in found if b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()]
+
+
+def gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] == "Z"  # reaped or a zombie
+    except FileNotFoundError:
+        return True
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """A smoke run finished in one go, through the CLI."""
+    results = tmp_path_factory.mktemp("reference")
+    status, err = finish(smoke(results))
+    assert status == 0, err
+    return results
+
+
+def test_second_process_on_a_live_run_is_refused(tmp_path, reference):
+    """While one process runs a folder, a second (with or without --resume) is refused naming its PID; no row twice."""
+    first = smoke(tmp_path, start_new_session=True)
+    wait_for(tmp_path / RUN / "epochs.csv", first)
+    os.killpg(first.pid, signal.SIGSTOP)  # held mid-run while the others try: it cannot finish first
+    try:
+        again, resumed = smoke(tmp_path), smoke(tmp_path, "--resume")
+        for process in (again, resumed):
+            status, err = finish(process)
+            assert status == 1 and f"is being run by process {first.pid}" in err, err
+            assert "Traceback" not in err
+    finally:
+        os.killpg(first.pid, signal.SIGCONT)
+    status, err = finish(first)
+    assert status == 0, err
+    assert not (tmp_path / RUN / runs.LOCK_FILE).exists()  # released on exit
+    for name in ("episodes.csv", "epochs.csv"):  # exactly an undisturbed run's rows
+        assert (tmp_path / RUN / name).read_text() == (reference / RUN / name).read_text()
+
+
+@pytest.mark.parametrize(
+    "stop, to_group, resume",
+    [(signal.SIGTERM, False, True), (signal.SIGINT, False, True), (signal.SIGINT, True, False)],
+    ids=["SIGTERM-parent", "SIGINT-parent", "SIGINT-group"],
+)
+def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, reference, stop, to_group, resume):
+    """SIGTERM/SIGINT, to the parent or its whole group, stop a run within seconds: status interrupted, the
+    workers gone without a traceback, the lock released, exit 128 + signal; --resume then gives the same rows."""
+    process = smoke(tmp_path, start_new_session=True)
+    # The resumed cases stop after the first checkpoint; the other mid-way through the first episode.
+    wait_for(tmp_path / RUN / ("checkpoints/episode0001.pth" if resume else "epochs.csv"), process)
+    started = workers(process.pid)
+    assert len(started) == SMOKE.num_workers
+    sent = time.monotonic()
+    os.killpg(process.pid, stop) if to_group else os.kill(process.pid, stop)
+    status, err = finish(process)
+    assert status == 128 + stop, err
+    assert time.monotonic() - sent < 15
+    meta = json.loads((tmp_path / RUN / "run.json").read_text())
+    assert meta["status"] == "interrupted" and meta["stopped_by"] == stop.name
+    lines = err.strip().splitlines()
+    assert f"stopped by {stop.name}" in lines[-1] and "--resume` continues it" in lines[-1]
+    assert "Traceback" not in err and "Traceback" not in runs.log_path(tmp_path / RUN).read_text()
+    assert not (tmp_path / RUN / runs.LOCK_FILE).exists()
+    assert all(gone(pid) for pid in started)
+    if resume:
+        status, err = finish(smoke(tmp_path, "--resume"))
+        assert status == 0, err
+        assert json.loads((tmp_path / RUN / "run.json").read_text())["status"] == "finished"
+        for name in ("episodes.csv", "epochs.csv"):
+            assert (tmp_path / RUN / name).read_text() == (reference / RUN / name).read_text()
+
+
+def test_resume_with_a_changed_graph_is_refused_naming_each_field(tmp_path):
+    """A run started with one reward graph resumes only with that graph: a changed passing score and an added edge
+    are named. A flag equal to the preset's value (--robots 4 at smoke) finds the same folder."""
+    graph = {"name": "squat_first", "roots": ["roll_over"],
+             "edges": [["roll_over", "crouch"], ["crouch", "stand", 0.5], ["stand", "walk"]]}  # fmt: skip
+    first = tmp_path / "graph.json"
+    first.write_text(json.dumps(graph))
+    process = smoke(tmp_path / "results", "--reward-graph", first)
+    folder = tmp_path / "results" / "full-squat_first" / "smoke-seed0"
+    wait_for(folder / "run.json", process)
+    process.send_signal(signal.SIGTERM)  # an unfinished run, stopped before any training
+    assert finish(process)[0] == 143
+    graph["edges"][1][2] = 0.4
+    graph["edges"].append(["roll_over", "kneel"])
+    changed = tmp_path / "changed.json"
+    changed.write_text(json.dumps(graph))
+    before = (folder / "run.json").read_text()
+    resumed = smoke(tmp_path / "results", "--reward-graph", changed, "--resume")
+    again = smoke(tmp_path / "results", "--reward-graph", first, "--robots", 4, "--workers", 1)
+    status, err = finish(resumed)
+    assert status == 1 and "was started with a different configuration" in err, err
+    assert "reward.edges.crouch->stand: run has 0.5, asked 0.4" in err
+    assert "reward.edges.roll_over->kneel: run has 'absent', asked 0.8" in err
+    assert (folder / "run.json").read_text() == before  # nothing touched
+    status, err = finish(again)
+    assert status == 1 and f"{folder} holds an unfinished run (status interrupted" in err and "--resume" in err
+    assert sorted(p.name for p in folder.parent.iterdir()) == ["smoke-seed0"]
+
+
+def test_resume_across_code_versions_needs_allow_code_change():
+    """A code-version difference blocks a resume unless allowed; any other difference always does."""
+    stored = {"preset.num_robots": 4, "code.git_commit": "aaa", "preset.num_workers": 2}
+    meta = {"fingerprint": stored}
+    with pytest.raises(runs.ConfigMismatchError, match="code.git_commit: run has 'aaa', asked 'bbb'"):
+        runs.check_same_config(meta, {**stored, "code.git_commit": "bbb"}, Path("r"), resuming=True)
+    let_through = runs.check_same_config(meta, {**stored, "code.git_commit": "bbb", "preset.num_workers": 1},
+                                         Path("r"), resuming=True, allow_code_change=True)  # fmt: skip
+    assert let_through == ["code.git_commit: run has 'aaa', asked 'bbb'"]  # the worker count is not compared
+    assert runs.check_same_config(meta, {**stored, "code.git_commit": "bbb"}, Path("r"), resuming=False) == [
+        "code.git_commit: run has 'aaa', asked 'bbb'"]  # fmt: skip
+    with pytest.raises(runs.ConfigMismatchError, match="preset.num_robots: run has 4, asked 8"):
+        runs.check_same_config(meta, {**stored, "preset.num_robots": 8}, Path("r"), True, allow_code_change=True)
+
+
+def test_figures_ignore_an_empty_run_beside_a_complete_one(tmp_path, reference):
+    """An unfinished `cpu` run with no complete episode does not hide a complete smoke run; stale files are named,
+    and --prune removes them."""
+    results = tmp_path / "results"
+    shutil.copytree(reference / RUN, results / RUN, ignore=shutil.ignore_patterns("checkpoints", "rl_games"))
+    process = repro("run", "full", "--preset", "cpu", "--results", results, "--quiet")
+    wait_for(results / "full" / "cpu-seed0" / "run.json", process)
+    process.send_signal(signal.SIGTERM)
+    assert finish(process)[0] == 143
+    out = tmp_path / "figures"
+    out.mkdir()
+    (out / "deployment.png").write_bytes(b"an old figure")
+    done = subprocess.run([sys.executable, "-m", "repro.cli", "figures", "--results", results, "--out", out],
+                          cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert str(out / "training_full.png") in done.stdout.splitlines()
+    assert "drawing preset 'smoke'" in done.stderr and "pass --preset NAME" in done.stderr
+    assert f"stale, not redrawn (their results are not at this preset): {out / 'deployment.png'}" in done.stderr
+    pruned = subprocess.run([sys.executable, "-m", "repro.cli", "figures", "--results", results, "--out", out,
+                             "--preset", "smoke", "--prune"], cwd=REPO, capture_output=True, text=True,
+                            timeout=TIMEOUT)  # fmt: skip
+    assert pruned.returncode == 0 and "removed 1 stale figure(s)" in pruned.stderr, pruned.stderr
+    assert not (out / "deployment.png").exists() and (out / "training_full.png").exists()
+
+
+def test_render_reads_experiment_preset_and_seed_from_the_run_folder(reference):
+    """A checkpoint in `<run>/checkpoints/` plays at the preset and seed its run.json records."""
+    from repro.experiments.rendering import run_of_checkpoint
+
+    experiment, preset, seed = run_of_checkpoint(reference / RUN / "checkpoints" / "episode0002.pth")
+    assert experiment is EXPERIMENTS["full"] and preset == SMOKE and seed == 0
+    assert run_of_checkpoint(reference / "elsewhere.pth") is None
