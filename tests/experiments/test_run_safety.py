@@ -17,6 +17,7 @@ import pytest
 from repro.experiments import runs
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
+from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
 RUN = Path("full") / "smoke-seed0"
@@ -60,31 +61,33 @@ def gone(pid: int) -> bool:
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """A smoke run finished in one go, through the CLI."""
+    """A smoke run through the CLI, held (SIGSTOP) mid-way while two more processes try its folder, one with
+    --resume; returns the results folder, the run's PID and the others' (exit status, stderr)."""
     results = tmp_path_factory.mktemp("reference")
-    status, err = finish(smoke(results))
-    assert status == 0, err
-    return results
-
-
-def test_second_process_on_a_live_run_is_refused(tmp_path, reference):
-    """While one process runs a folder, a second (with or without --resume) is refused naming its PID; no row twice."""
-    first = smoke(tmp_path, start_new_session=True)
-    wait_for(tmp_path / RUN / "epochs.csv", first)
-    os.killpg(first.pid, signal.SIGSTOP)  # held mid-run while the others try: it cannot finish first
+    first = smoke(results, start_new_session=True)
+    wait_for(results / RUN / "epochs.csv", first)
+    os.killpg(first.pid, signal.SIGSTOP)  # it cannot finish before the others have tried
     try:
-        again, resumed = smoke(tmp_path), smoke(tmp_path, "--resume")
-        for process in (again, resumed):
-            status, err = finish(process)
-            assert status == 1 and f"is being run by process {first.pid}" in err, err
-            assert "Traceback" not in err
+        others = [smoke(results), smoke(results, "--resume")]
+        refused = [finish(process) for process in others]
     finally:
         os.killpg(first.pid, signal.SIGCONT)
     status, err = finish(first)
     assert status == 0, err
-    assert not (tmp_path / RUN / runs.LOCK_FILE).exists()  # released on exit
-    for name in ("episodes.csv", "epochs.csv"):  # exactly an undisturbed run's rows
-        assert (tmp_path / RUN / name).read_text() == (reference / RUN / name).read_text()
+    return results, first.pid, refused
+
+
+def test_second_process_on_a_live_run_is_refused(reference):
+    """While one process runs a folder, a second (with or without --resume) is refused naming its PID; the run goes
+    on to finish with every row once, and releases the lock."""
+    results, pid, refused = reference
+    for status, err in refused:
+        assert status == 1 and f"is being run by process {pid}" in err, err
+        assert "Traceback" not in err
+    assert not (results / RUN / runs.LOCK_FILE).exists()
+    loaded = load_results(results)  # validates: no duplicate row
+    assert loaded.runs[next(iter(loaded.runs))]["status"] == "finished"
+    assert len(loaded.episodes) == SMOKE.episodes * SMOKE.num_robots * 6
 
 
 @pytest.mark.parametrize(
@@ -117,7 +120,7 @@ def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, refe
         assert status == 0, err
         assert json.loads((tmp_path / RUN / "run.json").read_text())["status"] == "finished"
         for name in ("episodes.csv", "epochs.csv"):
-            assert (tmp_path / RUN / name).read_text() == (reference / RUN / name).read_text()
+            assert (tmp_path / RUN / name).read_text() == (reference[0] / RUN / name).read_text()
 
 
 def test_resume_with_a_changed_graph_is_refused_naming_each_field(tmp_path):
@@ -168,7 +171,7 @@ def test_figures_ignore_an_empty_run_beside_a_complete_one(tmp_path, reference):
     """An unfinished `cpu` run with no complete episode does not hide a complete smoke run; stale files are named,
     and --prune removes them."""
     results = tmp_path / "results"
-    shutil.copytree(reference / RUN, results / RUN, ignore=shutil.ignore_patterns("checkpoints", "rl_games"))
+    shutil.copytree(reference[0] / RUN, results / RUN, ignore=shutil.ignore_patterns("checkpoints", "rl_games"))
     process = repro("run", "full", "--preset", "cpu", "--results", results, "--quiet")
     wait_for(results / "full" / "cpu-seed0" / "run.json", process)
     process.send_signal(signal.SIGTERM)
@@ -193,6 +196,6 @@ def test_render_reads_experiment_preset_and_seed_from_the_run_folder(reference):
     """A checkpoint in `<run>/checkpoints/` plays at the preset and seed its run.json records."""
     from repro.experiments.rendering import run_of_checkpoint
 
-    experiment, preset, seed = run_of_checkpoint(reference / RUN / "checkpoints" / "episode0002.pth")
+    experiment, preset, seed = run_of_checkpoint(reference[0] / RUN / "checkpoints" / "episode0002.pth")
     assert experiment is EXPERIMENTS["full"] and preset == SMOKE and seed == 0
-    assert run_of_checkpoint(reference / "elsewhere.pth") is None
+    assert run_of_checkpoint(reference[0] / "elsewhere.pth") is None
