@@ -138,7 +138,7 @@ class StopSignals:
             self._wake.set()
             self._helper.join(1.0)
         for s, handler in self._previous.items():
-            signal.signal(s, handler)
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
         self._previous = {}
 
 
