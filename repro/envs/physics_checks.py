@@ -3,7 +3,8 @@
 Each check plays the real env and returns numbers; tests run short versions with the same thresholds and the
 README's evidence table comes from `python -m repro.envs.physics_checks` (full lengths, every candidate setting).
 
-* resting drift: the root's displacement over 50 s of zero action after the start pose has settled;
+* resting drift: the root's displacement over 50 s of zero action at full actuator strength, after the start pose
+  has settled (numerical creep; with the clamp near 0 the robot is limp and its limbs really do slump a while);
 * random torques: episodes of uniform random actions at full torque (no clamp): blow-ups or non-finite states,
   joint speeds as a multiple of each joint's no-load speed (p99.9 and max), joint-limit overshoot (rad);
 * scripted motions: open-loop joint-target scripts (a roll-over and a sit-up) played through a PD law on the
@@ -29,6 +30,7 @@ CONTROL_HZ = 60
 MAX_DRIFT = 0.01  # m over 50 s of rest
 MAX_SPEED_P999 = 1.3  # x no-load speed
 MAX_OVERSHOOT = 0.05  # rad beyond a joint limit
+DRIFT_SEEDS = 10  # start poses of the resting check
 
 
 def _zero_reward(state):
@@ -40,7 +42,7 @@ def _env(simulation: SimulationConfig, clamp: bool, steps: int) -> ICubDevelopEn
     return ICubDevelopEnv(config, reward=_zero_reward)
 
 
-def resting_drift(simulation: SimulationConfig, seconds: float = 50.0, seed: int = 0, clamp: bool = True) -> float:
+def resting_drift(simulation: SimulationConfig, seconds: float = 50.0, seed: int = 0, clamp: bool = False) -> float:
     """Root displacement (m) over `seconds` of zero action, from the settled start pose."""
     steps = int(seconds * CONTROL_HZ)
     env = _env(simulation, clamp, steps + 1)
@@ -86,6 +88,34 @@ def random_torques(simulation: SimulationConfig, episodes: int = 50, steps: int 
     speeds = np.concatenate(speeds)
     return RandomTorqueReport(episodes, steps, blowups, float(np.quantile(speeds, 0.999)), float(speeds.max()),
                               overshoot)  # fmt: skip
+
+
+def speeds_reached(simulation: SimulationConfig) -> np.ndarray:
+    """Top speed of each joint driven alone at full command from its lower limit (x its table no-load speed).
+
+    Without gravity, floating: what the actuator model lets a joint reach before its range ends.
+    """
+    import pybullet as p
+
+    env = _env(simulation, clamp=False, steps=10**6)
+    env.reset(seed=0)
+    sim = env.sim
+    p.setGravity(0, 0, 0, physicsClientId=sim.client)
+    reached = np.zeros(len(JOINT_NAMES))
+    for j in range(len(JOINT_NAMES)):
+        q = np.clip(np.zeros(len(JOINT_NAMES)), sim.lower, sim.upper)
+        q[j] = sim.lower[j] + 0.02
+        sim.set_pose([0, 0, 2], [0, 0, 0, 1], q)
+        action = np.zeros(len(JOINT_NAMES))
+        action[j] = 1.0
+        for _ in range(60):
+            env.step(action)
+            position, velocity = sim.joint_state()
+            reached[j] = max(reached[j], velocity[j])
+            if position[j] > sim.upper[j] - 0.05:
+                break
+    env.close()
+    return reached / NO_LOAD_SPEED
 
 
 # Scripted motions: (seconds from the start, {joint: target angle rad}); `l_`/`r_` names, unnamed joints hold 0
@@ -169,16 +199,35 @@ def report(simulation: SimulationConfig, episodes: int, seeds: int) -> dict:
     """Every check of one setting at the given lengths, with the thresholds it is judged by."""
     started = time.perf_counter()
     rand = random_torques(simulation, episodes=episodes)
+    reached = speeds_reached(simulation)
     out = {
-        "resting_drift_m": max(resting_drift(simulation, seed=s) for s in range(3)),
-        "resting_drift_no_clamp_m": max(resting_drift(simulation, seed=s, clamp=False) for s in range(3)),
+        "speed_reached_median": float(np.median(reached)),
+        "speed_reached_min": float(reached.min()),
+        "resting_drift_no_clamp_m": max(resting_drift(simulation, seed=s, clamp=False) for s in range(DRIFT_SEEDS)),
         **{f"random_{k}": v for k, v in dataclasses.asdict(rand).items()},
         **{f"{name}_success": success_rate(simulation, name, range(seeds)) for name in SCRIPTS},
     }
-    out["passes"] = bool(out["resting_drift_m"] < MAX_DRIFT and rand.blowups == 0
+    out["passes"] = bool(out["resting_drift_no_clamp_m"] < MAX_DRIFT and rand.blowups == 0
                          and rand.speed_p999 <= MAX_SPEED_P999 and rand.overshoot_max <= MAX_OVERSHOOT)  # fmt: skip
     out["seconds"] = time.perf_counter() - started
     return out
+
+
+def format_table(reports: dict[str, dict]) -> str:
+    """The README's evidence table (markdown) from `report` results by setting."""
+    lines = [
+        "| setting | top speed reached, median / min (x no-load) | rest drift, 50 s (cm) | blow-ups "
+        "| speed p99.9 / max (x no-load) | limit overshoot (rad) | roll-over | sit-up |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for label, r in reports.items():
+        lines.append(
+            f"| {label} | {r['speed_reached_median']:.2f} / {r['speed_reached_min']:.2f} "
+            f"| {100 * r['resting_drift_no_clamp_m']:.2f} | {r['random_blowups']} / {r['random_episodes']} "
+            f"| {r['random_speed_p999']:.2f} / {r['random_speed_max']:.2f} | {r['random_overshoot_max']:.3f} "
+            f"| {r['roll_over_success']:.0%} | {r['sit_up_success']:.0%} |"
+        )
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -194,6 +243,7 @@ def main(argv=None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(reports, f, indent=2)
+    print(format_table(reports))
     return 0
 
 

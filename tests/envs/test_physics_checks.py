@@ -1,0 +1,29 @@
+"""The default physics passes the checks that chose it (short versions, the README's thresholds)."""
+
+import pytest
+
+from repro.envs import physics_checks as checks
+from repro.envs.simulation import SimulationConfig
+
+DEFAULT = SimulationConfig()
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_a_resting_robot_does_not_creep(seed):
+    """50 s of zero action at full actuator strength move the settled robot less than 1 cm."""
+    assert checks.resting_drift(DEFAULT, seconds=50.0, seed=seed) < checks.MAX_DRIFT
+
+
+def test_random_full_torques_stay_stable_fast_and_inside_the_limits():
+    """Random full torques: no blow-up, joint speeds near the motors' no-load speeds, limits crossed by < 0.05 rad."""
+    report = checks.random_torques(DEFAULT, episodes=3, steps=600, seed=7)
+    assert report.blowups == 0
+    assert report.speed_p999 <= checks.MAX_SPEED_P999
+    assert report.overshoot_max <= checks.MAX_OVERSHOOT
+
+
+def test_every_joint_reaches_about_its_documented_no_load_speed():
+    """Driven alone at full command, each joint tops out near the joint table's no-load speed (not far below it, as
+    the URDF's placeholder damping made the wrists, neck and elbows)."""
+    reached = checks.speeds_reached(DEFAULT)
+    assert reached.min() > 0.75 and reached.max() < 1.2
