@@ -27,3 +27,11 @@ def test_every_joint_reaches_about_its_documented_no_load_speed():
     the URDF's placeholder damping made the wrists, neck and elbows)."""
     reached = checks.speeds_reached(DEFAULT)
     assert reached.min() > 0.75 and reached.max() < 1.2
+
+
+@pytest.mark.parametrize("motion", sorted(checks.SCRIPTS))
+def test_scripted_motions_still_work(motion):
+    """The scripted roll-over and sit-up, found on the old and the new physics together, reach their goal from most
+    start poses they were not found on."""
+    successes = [checks.scripted_motion(DEFAULT, motion, seed) for seed in (20, 21, 22, 23)]
+    assert sum(successes) >= 3, successes
