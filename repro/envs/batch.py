@@ -13,9 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from repro.envs.joints import STALL_TORQUE
 from repro.envs.observation import OBSERVATION_SIZE, build_observation
-from repro.envs.simulation import Simulation, StepTimer, _untimed, step_robots
+from repro.envs.simulation import Simulation, StepTimer, _untimed, read_states, step_robots
 from repro.envs.state import RobotState
 
 RewardFunction = Callable[[RobotState], Any]
@@ -33,10 +32,11 @@ class RobotBatch:
         render: load visual meshes (for rendering).
         on_robot: called with a robot's index each time its construction or reset is done (a worker's heartbeat:
             building and resetting robots are the slow operations).
+        robot_ids: the robots' global indices (default 0..k-1): robot i stands at `grid_offset(i, spacing)`.
     """
 
     def __init__(self, count: int, config, reward: RewardFunction, render: bool = False,
-                 on_robot: Callable[[int], None] | None = None):  # fmt: skip
+                 on_robot: Callable[[int], None] | None = None, robot_ids: Sequence[int] | None = None):  # fmt: skip
         sim_config = config.simulation
         if render and not sim_config.render:
             sim_config = dataclasses.replace(sim_config, render=True)
@@ -51,6 +51,14 @@ class RobotBatch:
         except BaseException:
             self.close()
             raise
+        robot_ids = range(count) if robot_ids is None else robot_ids
+        if len(robot_ids) != count:
+            raise ValueError(f"{len(robot_ids)} robot ids for {count} robots")
+        for sim, i in zip(self.sims, robot_ids, strict=True):
+            sim.offset = grid_offset(i, config.robot_spacing)
+        model = self.sims[0].model
+        self.stall_torque = model.stall_torque  # N m, the action scale
+        self.weight = model.weight  # N, the F/T scale
         self.steps = np.zeros(count, np.int64)  # control steps since each robot's reset
         self._stagnant = np.zeros(count, np.int64)
         self.observation = np.zeros((count, OBSERVATION_SIZE), np.float32)
@@ -67,19 +75,23 @@ class RobotBatch:
         return len(self.sims)
 
     def reset(self, robots: Sequence[int], generators: Sequence[np.random.Generator]) -> np.ndarray:
-        """Lie `robots` on their backs (start poses drawn from their `generators`). Returns their observations."""
+        """Lie `robots` down as `config.start` says (start poses and headings drawn from their `generators`).
+
+        Returns their observations.
+        """
         robots = list(robots)
+        config = self.config
         for i, generator in zip(robots, generators, strict=True):
-            self.sims[i].reset_supine(generator, float(self.config.clamp_coefficient(0)))
+            self.sims[i].reset(generator, float(config.clamp_coefficient(0)), config.start, config.random_heading)
             self.on_robot(i)
         self.steps[robots] = 0
         self._stagnant[robots] = 0
         mask = np.zeros(self.count, bool)
         mask[robots] = True
         self._reset_reward(mask)
-        fresh = RobotState.stack([self.sims[i].state() for i in robots])
+        fresh = read_states([self.sims[i] for i in robots])
         if self.state is None or mask.all():
-            self.state = fresh if mask.all() else RobotState.stack([sim.state() for sim in self.sims])
+            self.state = fresh if mask.all() else read_states(self.sims)
         else:
             for f in dataclasses.fields(RobotState):
                 getattr(self.state, f.name)[robots] = getattr(fresh, f.name)
@@ -99,13 +111,13 @@ class RobotBatch:
             reward.reset()
 
     def _observe(self, state: RobotState) -> np.ndarray:
-        return build_observation(state, self.config.ego_centric, self.config.cpg)
+        return build_observation(state, self.config.ego_centric, self.config.cpg, self.weight)
 
     def step(self, actions: np.ndarray):
         """Advance every robot one control step under `actions` (k, 32) in [-1, 1] (checked by the caller).
 
         Returns:
-            (obs (k, 505) float32, reward (k,), terminated (k,), truncated (k,), info) where info has
+            (obs (k, OBSERVATION_SIZE) float32, reward (k,), terminated (k,), truncated (k,), info) where info has
             "clamp_coefficient" (k,), "physics_blowup" (k,) bool and the reward's info. A robot whose physics blew
             up is terminated with reward 0, keeps its last good observation and state, and its reward info is that
             of its last good state.
@@ -114,11 +126,11 @@ class RobotBatch:
             raise RuntimeError("call reset() before step()")
         timer = self.timer
         clamp = self.config.clamp_coefficient(self.steps)
-        command = np.clip(actions, -1.0, 1.0) * STALL_TORQUE * clamp[:, None]
+        command = np.clip(actions, -1.0, 1.0) * self.stall_torque * clamp[:, None]
         step_robots(self.sims, command, clamp, timer)
         self.steps += 1
         with timer("state_readout"):
-            state = RobotState.stack([sim.state() for sim in self.sims])
+            state = read_states(self.sims)
         with timer("checks"):
             blowup = self._blown_up(state)
             if blowup.any():
@@ -173,6 +185,15 @@ class RobotBatch:
         for sim in self.sims:
             sim.close()
         self.sims = []
+
+
+GRID_COLUMNS = 64  # robots per row of the world grid (the number of robots is not known to one worker)
+
+
+def grid_offset(robot: int, spacing: float) -> np.ndarray:
+    """World position (m) of robot `robot`'s cell: rows of GRID_COLUMNS cells `spacing` apart (Isaac Gym's layout)."""
+    row, column = divmod(int(robot), GRID_COLUMNS)
+    return np.array([column * spacing, row * spacing, 0.0])
 
 
 def _check_info(info: dict, count: int) -> dict:

@@ -10,7 +10,7 @@ import numpy as np
 from repro.envs.batch import RewardFunction, RobotBatch
 from repro.envs.joints import JOINT_NAMES
 from repro.envs.observation import OBSERVATION_SIZE, OBSERVATION_STRUCTURE
-from repro.envs.simulation import SimulationConfig
+from repro.envs.simulation import STARTS, SimulationConfig
 from repro.envs.state import RobotState
 
 
@@ -28,7 +28,21 @@ class EnvConfig:
     stagnation_steps: int | None = 120  # control steps of total stagnation that end the episode; None: never
     stagnation_min_fraction: float = 0.2  # no stagnation ending before this fraction of the clamp ramp
     blowup_speed: float = 50.0  # m/s or rad/s; beyond it the physics is declared broken
-    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    start: str = "supine"  # "supine", "prone" or "random" (supine or prone, even odds, random heading)
+    random_heading: bool = True  # each episode starts at a uniform random heading drawn from the robot's generator
+    robot_spacing: float = 5.0  # m between neighbouring robots' cells on the world grid (Isaac Gym's env spacing)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)  # its `robot` chooses the model
+
+    def __post_init__(self) -> None:
+        if self.start not in STARTS:
+            raise ValueError(f"unknown start {self.start!r}; valid: {', '.join(STARTS)}")
+        if not self.robot_spacing >= 0:
+            raise ValueError(f"robot_spacing must be >= 0 m, got {self.robot_spacing}")
+
+    @property
+    def robot(self) -> str:
+        """The robot model's name (`simulation.robot`)."""
+        return self.simulation.robot
 
     def clamp_coefficient(self, step):
         """Clamp coefficient for the action of control step `step` (0-based; an int or an array of them)."""
@@ -49,16 +63,22 @@ def default_reward() -> RewardFunction:
 
 
 class ICubDevelopEnv(gym.Env):
-    """The 32-DoF iCub lying on its back, learning to roll over, kneel, crouch, crawl, stand and walk.
+    """The 32-DoF iCub (V2_7 or V3) lying on its back, learning to roll over, kneel, crouch, crawl, stand and walk.
 
     ## Action Space
-    `Box(-1, 1, (32,))` in `JOINT_NAMES` order. Torque command = action x stall torque x clamp coefficient; the
-    applied torque is that command through a DC motor's torque-speed law (`repro.envs.joints.motor_torque`).
+    `Box(-1, 1, (32,))` in `JOINT_NAMES` order. Torque command = action x the robot's stall torque x clamp
+    coefficient; the applied torque is that command through a DC motor's torque-speed law
+    (`repro.envs.joints.motor_torque`).
 
     ## Observation
-    `Box(-inf, inf, (505,), float32)`, laid out as `OBSERVATION_STRUCTURE` (name -> slice): link poses and
-    velocities (ego-centric: relative to the root, in the root frame), root velocities, gravity in the root frame,
-    joint positions and velocities, 16 CPG signals.
+    `Box(-inf, inf, (OBSERVATION_SIZE,), float32)` (548), laid out as `OBSERVATION_STRUCTURE` (name -> slice), the
+    same for both robots: link poses and velocities (ego-centric: relative to the root's pose and rigid motion, in
+    the root frame; no-ego: world frame), the root's pose (world only) and velocities, gravity, joint positions and
+    velocities, six F/T sensor wrenches scaled by the robot's weight, 16 CPG signals (`repro.envs.observation`).
+
+    ## Start
+    Supine (or prone, or either: `start`), at a random heading when `random_heading`, with random joint angles,
+    settled; every robot on its own cell of a world grid `robot_spacing` apart.
 
     ## Rewards
     `reward(state)` for a callable of `RobotState` (default: the paper's `graph` structure). It may return a number,
@@ -76,7 +96,7 @@ class ICubDevelopEnv(gym.Env):
         self.config = config or EnvConfig()
         self.reward_function = reward if reward is not None else default_reward()
         self.render_mode = render_mode
-        self.batch = RobotBatch(1, self.config, self.reward_function, render=render_mode == "rgb_array")
+        self.batch = RobotBatch(1, self.config, self.reward_function, render=render_mode == "rgb_array")  # robot 0
         self.sim = self.batch.sims[0]
         self.action_space = gym.spaces.Box(-1.0, 1.0, (len(JOINT_NAMES),), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32)

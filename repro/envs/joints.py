@@ -95,19 +95,30 @@ NO_LOAD_SPEED = np.array([j.no_load_speed for j in JOINTS])  # rad/s
 BACK_EMF_DAMPING = STALL_TORQUE / NO_LOAD_SPEED  # N m s/rad: a DC motor's torque falls to zero at no-load speed
 
 
-def motor_solve(inverse_inertia: np.ndarray, strength: np.ndarray, dt: float) -> np.ndarray:
+# The motor functions take each robot's table as (J,) or (k, J) arrays (`repro.envs.robots.Robot`); the defaults are
+# V2_7's table above.
+
+
+def motor_solve(
+    inverse_inertia: np.ndarray, strength: np.ndarray, dt: float, back_emf_damping: np.ndarray = BACK_EMF_DAMPING
+) -> np.ndarray:
     """The implicit motor solve (k, J, J) of `motor_torque`, from the joint blocks (k, J, J) of M^-1.
 
     The back-EMF damping is integrated implicitly over `dt` with the joint block of M^-1 (1/(kg m^2)): light distal
     links have B dt M^-1 > 2, where the explicit law diverges, and coupled joints (hips and torso on a light pelvis)
     chatter unless the coupling is in the solve. One inverse per control step serves all its physics steps.
     """
-    damping = (dt * np.asarray(strength, float))[:, None, None] * BACK_EMF_DAMPING[None, :, None]
-    return np.linalg.inv(np.eye(len(BACK_EMF_DAMPING)) + damping * inverse_inertia)
+    damping = (dt * np.asarray(strength, float))[:, None] * back_emf_damping
+    return np.linalg.inv(np.eye(inverse_inertia.shape[-1]) + damping[:, :, None] * inverse_inertia)
 
 
 def motor_torque(
-    command: np.ndarray, joint_velocity: np.ndarray, solve: np.ndarray, strength: np.ndarray
+    command: np.ndarray,
+    joint_velocity: np.ndarray,
+    solve: np.ndarray,
+    strength: np.ndarray,
+    stall_torque: np.ndarray = STALL_TORQUE,
+    back_emf_damping: np.ndarray = BACK_EMF_DAMPING,
 ) -> np.ndarray:
     """Torque (k, J) a DC motor delivers for a torque `command` (k, J) N m at `joint_velocity` (k, J) rad/s.
 
@@ -116,13 +127,15 @@ def motor_torque(
     speed, braking above it, never beyond +-s stall. `solve` is `motor_solve`'s implicit integration of s B.
     """
     strength = np.asarray(strength, float)[:, None]
-    rhs = command - strength * BACK_EMF_DAMPING * joint_velocity
+    rhs = command - strength * back_emf_damping * joint_velocity
     torque = np.einsum("kij,kj->ki", solve, rhs)
-    limit = strength * STALL_TORQUE
+    limit = strength * stall_torque
     return np.clip(torque, -limit, limit)
 
 
-def limit_guard(torque, position, velocity, inverse_inertia, lower, upper, dt: float, strength) -> np.ndarray:
+def limit_guard(
+    torque, position, velocity, inverse_inertia, lower, upper, dt: float, strength, stall_torque=STALL_TORQUE
+) -> np.ndarray:
     """Motor torques (k, J) that brake joints about to cross a limit within the next physics step of `dt` s.
 
     Bullet's joint limits act only once a joint has crossed them, so a fast joint overshoots by about its speed x dt.
@@ -133,5 +146,5 @@ def limit_guard(torque, position, velocity, inverse_inertia, lower, upper, dt: f
     next_velocity = velocity + dt * np.einsum("kij,kj->ki", inverse_inertia, torque)
     allowed = np.clip(next_velocity, (lower - position) / dt, (upper - position) / dt)
     correction = (allowed - next_velocity) / (dt * np.einsum("kii->ki", inverse_inertia))
-    limit = np.asarray(strength, float)[:, None] * STALL_TORQUE
+    limit = np.asarray(strength, float)[:, None] * stall_torque
     return np.clip(torque + correction, -limit, limit)

@@ -56,7 +56,9 @@ class ForceTorqueSensor:
     """A six-axis F/T sensor of the source URDF: a fixed joint between two links with mass.
 
     `URDF_MERGE_FIXED_LINKS` merges `child` into `parent`, so PyBullet cannot read this joint's wrench directly.
-    `xyz`/`rpy` place the sensor frame in the joint frame (which is the child link's frame).
+    `xyz`/`rpy` place the sensor frame in the joint frame (which is the child link's frame); `joint_xyz`/`joint_rpy`
+    place the joint frame in the parent link's frame; `parent_mass` (kg) and `parent_com` (m, parent frame) are the
+    parent link's own inertial (`repro.envs.simulation` needs them to move a joint reaction onto the sensor).
     """
 
     name: str
@@ -67,26 +69,41 @@ class ForceTorqueSensor:
     direction: str  # "child_to_parent" or "parent_to_child": which wrench is measured
     xyz: tuple[float, float, float]
     rpy: tuple[float, float, float]
+    joint_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    joint_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    parent_mass: float = 0.0
+    parent_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def force_torque_sensors(path: Path) -> tuple[ForceTorqueSensor, ...]:
     """The `<sensor type="force_torque">` elements of a source URDF (the prepared one strips their frames)."""
     root = ET.parse(path).getroot()
     joints = {joint.get("name"): joint for joint in root.findall("joint")}
+    links = {link.get("name"): link for link in root.findall("link")}
+
+    def vector(element, key):
+        return tuple(float(v) for v in (element.get(key, "0 0 0") if element is not None else "0 0 0").split())
+
     sensors = []
     for sensor in root.findall("sensor[@type='force_torque']"):
         joint = joints[sensor.find("parent").get("joint")]
         origin = sensor.find("origin")
+        parent = joint.find("parent").get("link")
+        inertial = links[parent].find("inertial")
         sensors.append(
             ForceTorqueSensor(
                 name=sensor.get("name"),
                 joint=joint.get("name"),
-                parent=joint.find("parent").get("link"),
+                parent=parent,
                 child=joint.find("child").get("link"),
                 frame=sensor.findtext("force_torque/frame", "child"),
                 direction=sensor.findtext("force_torque/measure_direction", "child_to_parent"),
-                xyz=tuple(float(v) for v in origin.get("xyz", "0 0 0").split()),
-                rpy=tuple(float(v) for v in origin.get("rpy", "0 0 0").split()),
+                xyz=vector(origin, "xyz"),
+                rpy=vector(origin, "rpy"),
+                joint_xyz=vector(joint.find("origin"), "xyz"),
+                joint_rpy=vector(joint.find("origin"), "rpy"),
+                parent_mass=float(inertial.find("mass").get("value")) if inertial is not None else 0.0,
+                parent_com=vector(inertial.find("origin") if inertial is not None else None, "xyz"),
             )
         )
     return tuple(sensors)

@@ -28,9 +28,12 @@ and much heavier links (lower leg 5.1 kg against 1.5 kg). Its torso joint order 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
-from repro.envs.joints import JOINT_NAMES, JOINTS, Joint
-from repro.envs.state import BODY_NAMES
+import numpy as np
+
+from repro.envs.joints import FRICTION_FRACTION, JOINT_NAMES, JOINTS, Joint
+from repro.envs.state import BODY_NAMES, FORCE_TORQUE_SENSORS
 
 _ICUB3 = "icub-tech-iit documentation 'iCub 3 joints' (docs/icub3/icub3-joints.md)"
 _SEA = "robotology/community#256 (iCub 2.5 leg motor, 37 N m / 7.64 rad/s at 1:100)"
@@ -106,24 +109,68 @@ V3_JOINTS: tuple[Joint, ...] = tuple(
     + _v3_arm("r")
 )
 
-# (axis index, sign) of the robot's left, up and front directions in PyBullet's base frame (root inertial frame)
+# (axis index, sign) of the robot's left, up and front directions in a frame
 Axes = tuple[tuple[int, int], tuple[int, int], tuple[int, int]]
 
 
 @dataclass(frozen=True)
 class Robot:
-    """A robot model: its CLI name, the `icub-models` model, and its joint table in `JOINT_NAMES` order."""
+    """A robot model: its CLI name, the `icub-models` model, its joint table in `JOINT_NAMES` order, and how its
+    bodies map onto the state's (V2_7-named) body slots.
+
+    Body slot k >= 1 of `state.BODY_NAMES` is the body moved by joint k - 1 of `JOINT_NAMES` (the child link of
+    that revolute joint), so rewards read the same slots on both models. `body_frames` re-expresses each slot's link
+    frame in V2_7's link-frame convention (the reward reads the chest's +x left, +y up, +z front): a string of three
+    signed native axes, canonical x then y then z ("+y+z+x": canonical x is the native +y); measured at q = 0 with
+    both models' anatomical axes aligned, rounded to the nearest axis permutation (tests/envs/test_robot_choice.py).
+    """
 
     name: str
     model: str
     joints: tuple[Joint, ...]
     mass: float  # kg, the sum of the URDF's <inertial> masses
-    body_names: tuple[str, ...]  # bodies after URDF_MERGE_FIXED_LINKS, root first, grouped like state.BODY_NAMES
-    root_axes: Axes  # left, up, front
+    body_names: tuple[str, ...]  # the native body in each state.BODY_NAMES slot (after URDF_MERGE_FIXED_LINKS)
+    root_axes: Axes  # left, up, front in PyBullet's base frame (the root inertial frame), within the stated angle
+    urdf_axes: Axes  # left, up, front in the URDF root_link frame (exact): the state's root frame is built on it
+    body_frames: tuple[str, ...]  # per body slot (root first; the root's frame comes from urdf_axes)
+    # state.FORCE_TORQUE_SENSORS slot -> the URDF <sensor> names it reads (several: their wrenches summed)
+    force_torque_sensors: tuple[tuple[str, ...], ...]
 
     def __post_init__(self) -> None:
         if tuple(j.name for j in self.joints) != JOINT_NAMES:
             raise ValueError(f"{self.name}: the joint table is not in JOINT_NAMES order")
+        if len(self.body_names) != len(BODY_NAMES) or len(self.body_frames) != len(BODY_NAMES):
+            raise ValueError(f"{self.name}: one body name and frame per state.BODY_NAMES slot")
+        if len(self.force_torque_sensors) != len(FORCE_TORQUE_SENSORS):
+            raise ValueError(f"{self.name}: one sensor group per state.FORCE_TORQUE_SENSORS slot")
+
+    @cached_property
+    def stall_torque(self) -> np.ndarray:
+        """N m, in JOINT_NAMES order (the motor model's and the action scaling's table)."""
+        return np.array([j.stall_torque for j in self.joints])
+
+    @cached_property
+    def no_load_speed(self) -> np.ndarray:
+        """rad/s, in JOINT_NAMES order."""
+        return np.array([j.no_load_speed for j in self.joints])
+
+    @cached_property
+    def friction_torque(self) -> np.ndarray:
+        """N m: the drives' dry friction, the same fraction of stall torque as V2_7's (joints.FRICTION_FRACTION)."""
+        return FRICTION_FRACTION * self.stall_torque
+
+    @cached_property
+    def back_emf_damping(self) -> np.ndarray:
+        """N m s/rad: a DC motor's torque falls to zero at the no-load speed."""
+        return self.stall_torque / self.no_load_speed
+
+    @property
+    def weight(self) -> float:
+        """N, the robot's weight (the force scale of its F/T readings)."""
+        return self.mass * GRAVITY
+
+
+GRAVITY = 9.81  # m/s^2, as the simulation sets it
 
 
 def _chain(side: str, *links: str) -> tuple[str, ...]:
@@ -131,6 +178,7 @@ def _chain(side: str, *links: str) -> tuple[str, ...]:
 
 
 _LEG = ("hip_1", "hip_2", "upper_leg", "lower_leg", "ankle_1", "ankle_2")
+_SENSORS_V2_7 = (("l_leg_ft",), ("r_leg_ft",), ("l_foot_ft",), ("r_foot_ft",), ("l_arm_ft",), ("r_arm_ft",))
 V2_7 = Robot(
     name="icub-v2_7",
     model="iCubGazeboV2_7",
@@ -138,20 +186,37 @@ V2_7 = Robot(
     mass=33.0617,
     body_names=BODY_NAMES,
     root_axes=((0, 1), (1, 1), (2, 1)),  # +x left, +y up the spine, +z front (within ~13 deg)
+    urdf_axes=((1, -1), (2, 1), (0, -1)),  # root_link: +x back, +y right, +z up
+    body_frames=("+x+y+z",) * len(BODY_NAMES),
+    force_torque_sensors=_SENSORS_V2_7,
 )
+_ARM_V3 = ("+y+z+x",) + ("-z+y+x",) * 6, ("-y-z+x",) + ("+z-y+x",) * 6  # left, right
 V3 = Robot(
     name="icub-v3",
     model="iCubGazeboV3",
     joints=V3_JOINTS,
     mass=52.4671,
-    # neck_1 is fixed to the chest, and the arm F/T joint fixes shoulder_3 to shoulder_2: both merge away
+    # neck_1 is fixed to the chest, and the arm F/T joint fixes shoulder_3 to shoulder_2: both merge away. The
+    # torso joints run roll, pitch, yaw from the pelvis, so torso_pitch (slot torso_1) moves V3's torso_2.
     body_names=("root_link",)
     + _chain("l", *_LEG)
     + _chain("r", *_LEG)
-    + ("torso_1", "torso_2", "chest", "neck_2", "neck_3", "head")
+    + ("torso_2", "torso_1", "chest", "neck_2", "neck_3", "head")
     + _chain("l", "shoulder_1", "shoulder_2", "upper_arm", "elbow_1", "forearm", "wrist_1", "hand")
     + _chain("r", "shoulder_1", "shoulder_2", "upper_arm", "elbow_1", "forearm", "wrist_1", "hand"),
     root_axes=((0, -1), (2, 1), (1, 1)),  # +x right, +y front, +z up (within ~3 deg): identity stands it upright
+    urdf_axes=((1, 1), (2, 1), (0, 1)),  # root_link: +x front, +y left, +z up
+    # every V3 link frame is x front, y left, z up at q = 0; V2_7's upper-body frames are x left, y up, z front
+    body_frames=("+x+y+z",) * 13 + ("+y+z+x",) * 6 + _ARM_V3[0] + _ARM_V3[1],
+    # the foot slot is the whole foot: V3's front and rear foot sensors summed
+    force_torque_sensors=(
+        ("l_leg_ft",),
+        ("r_leg_ft",),
+        ("l_foot_front_ft", "l_foot_rear_ft"),
+        ("r_foot_front_ft", "r_foot_rear_ft"),
+        ("l_arm_ft",),
+        ("r_arm_ft",),
+    ),
 )
 ROBOTS: dict[str, Robot] = {robot.name: robot for robot in (V2_7, V3)}
 DEFAULT_ROBOT = V2_7.name

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -18,9 +18,12 @@ BODY_NAMES: tuple[str, ...] = (
     "l_shoulder_1", "l_shoulder_2", "l_shoulder_3", "l_elbow_1", "l_forearm", "l_wrist_1", "l_hand",
     "r_shoulder_1", "r_shoulder_2", "r_shoulder_3", "r_elbow_1", "r_forearm", "r_wrist_1", "r_hand",
 )  # fmt: skip
-# Axes of the base frame (PyBullet: the root link's inertial frame), measured at q = 0 from the hip and neck
-# positions: +x left, +y up, +z front, each within ~18 deg. The identity orientation lies the robot on its back.
+# Axes of the state's root frame (`base_orientation`, body slot 0): +x left, +y up the spine, +z front, exactly (the
+# URDF root_link frame with its axes renamed, `Robot.urdf_axes`), for every robot model. Its identity orientation
+# lies the robot on its back. (PyBullet's base frame, the root inertial frame, is ~13 deg off it in V2_7.)
 ROOT_LEFT_AXIS, ROOT_UP_AXIS, ROOT_FRONT_AXIS = 0, 1, 2
+# The six-axis force/torque sensors, where the iCub has them (`repro.envs.simulation` says how they are read).
+FORCE_TORQUE_SENSORS: tuple[str, ...] = ("l_leg", "r_leg", "l_foot", "r_foot", "l_arm", "r_arm")
 BODY_INDEX = {name: i for i, name in enumerate(BODY_NAMES)}
 JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
 
@@ -31,6 +34,15 @@ class RobotState:
 
     `body_*` arrays are (N, B, ...) over `BODY_NAMES` (index 0 is the root); `joint_*` arrays are (N, J) over
     `JOINT_NAMES`. `body_contact` is True where the body touches the ground. `time` is seconds into the episode.
+    Body positions and orientations are the link frames (on the joints), expressed in V2_7's link-frame convention
+    whatever the model (`repro.envs.robots.Robot.body_frames`); body velocities are those of the frame origins.
+    `base_*` is the root: its centre of mass, and the root frame of `ROOT_LEFT_AXIS`... (body slot 0 is the same).
+    `force_torque` (N, S, 6) over `FORCE_TORQUE_SENSORS`: force (N) then torque (N m) that the distal side (child
+    link) exerts on the sensor's parent link, each in its sensor frame, whose world orientation is
+    `sensor_orientation` (N, S, 4). Both default to zero wrenches and identity frames (states built by hand).
+    Positions are in the robot's own cell of the world grid; `world_offset` (N, 3) is the cell's place in the world
+    (world coordinates = position + offset; zero by default). Kept apart so that everything relative (rewards, the
+    ego-centric observation) is bit for bit the same wherever the cell is.
     """
 
     base_position: np.ndarray  # (N, 3)
@@ -45,6 +57,18 @@ class RobotState:
     body_angular_velocity: np.ndarray  # (N, B, 3)
     body_contact: np.ndarray  # (N, B) bool
     time: np.ndarray  # (N,) s
+    force_torque: np.ndarray = field(default=None)  # (N, S, 6) N and N m, sensor frames
+    sensor_orientation: np.ndarray = field(default=None)  # (N, S, 4) world orientation of each sensor frame
+    world_offset: np.ndarray = field(default=None)  # (N, 3) m, the robot's grid cell: world = position + offset
+
+    def __post_init__(self) -> None:
+        n, s = self.base_position.shape[0], len(FORCE_TORQUE_SENSORS)
+        if self.force_torque is None:
+            object.__setattr__(self, "force_torque", np.zeros((n, s, 6)))
+        if self.sensor_orientation is None:
+            object.__setattr__(self, "sensor_orientation", np.tile([0.0, 0.0, 0.0, 1.0], (n, s, 1)))
+        if self.world_offset is None:
+            object.__setattr__(self, "world_offset", np.zeros((n, 3)))
 
     @property
     def num_robots(self) -> int:

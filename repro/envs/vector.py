@@ -107,7 +107,8 @@ class RobotGroup:
         self.robot_ids = list(robot_ids)
         self.progress = np.zeros(2, np.int64) if progress is None else progress
         self.progress[1] = self.robot_ids[0]
-        self.batch = RobotBatch(len(self.robot_ids), env_config, build_reward(reward), on_robot=self._robot_done)
+        self.batch = RobotBatch(len(self.robot_ids), env_config, build_reward(reward), on_robot=self._robot_done,
+                                robot_ids=self.robot_ids)  # fmt: skip
         self._idle()
         self.seed = seed
         self.window = 0

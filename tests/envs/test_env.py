@@ -9,7 +9,13 @@ from gymnasium.utils.env_checker import check_env
 import repro.envs
 from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
 from repro.envs.joints import NO_LOAD_SPEED
-from repro.envs.observation import CPG_FREQUENCIES, OBSERVATION_SIZE, build_observation, cpg_signals
+from repro.envs.observation import (
+    CPG_FREQUENCIES,
+    OBSERVATION_SIZE,
+    OBSERVATION_STRUCTURE,
+    build_observation,
+    cpg_signals,
+)
 from repro.envs.state import ROOT_FRONT_AXIS, body_axis
 
 
@@ -164,7 +170,9 @@ def test_ego_centric_observation_is_invariant_to_translation_and_yaw(env):
     b = _place(env.sim, [2.5, -1.0, 0.4], 1.1, q, velocity, spin)
     ego_a, ego_b = (build_observation(s, ego_centric=True, cpg=True) for s in (a, b))
     world_a, world_b = (build_observation(s, ego_centric=False, cpg=True) for s in (a, b))
-    np.testing.assert_allclose(ego_a, ego_b, atol=1e-4)
+    moved = np.ones(OBSERVATION_SIZE, bool)
+    moved[OBSERVATION_STRUCTURE["force_torque"]] = False  # a teleported pose has no forces until the next step
+    np.testing.assert_allclose(ego_a[:, moved], ego_b[:, moved], atol=1e-4)
     assert np.abs(world_a - world_b).max() > 0.5
 
 
