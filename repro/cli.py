@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from repro.errors import ReproError, RunInterrupted, UsageError
-from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset
+from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
 from repro.experiments.registry import EXPERIMENTS
 
 DEFAULT_PRESET = "cpu"
@@ -62,8 +62,22 @@ def _preset(args) -> Preset:
     wanted = (("robots", "num_robots", args.robots), ("episodes", "episodes", args.episodes))
     changed = [(label, key, value) for label, key, value in wanted if value is not None and getattr(base, key) != value]
     preset = base.with_overrides(**{key: value for _, key, value in changed})
+    settings = {}
+    for text in getattr(args, "set", None) or []:
+        try:
+            key, value = parse_setting(base, text)
+        except ValueError as error:
+            raise UsageError(f"--set: {error}") from None
+        current = getattr(base.ppo, key[4:]) if key.startswith("ppo.") else getattr(base, key)
+        if current != value:
+            settings[key] = value
+    try:
+        preset = with_settings(preset, settings)
+    except ValueError as error:  # e.g. a minibatch that does not divide the batch
+        raise UsageError(f"--set: {error}") from None
+    changed += [(key.removeprefix("ppo."), key, value) for key, value in settings.items()]
     if changed:
-        suffix = "".join(f"-{label}{value}" for label, _, value in changed)
+        suffix = "".join(f"-{label}{_short(value)}" for label, _, value in changed)
         preset = dataclasses.replace(preset, name=base.name + suffix)
     workers = getattr(args, "workers", None)
     if workers is not None and workers > preset.num_robots:
@@ -72,6 +86,10 @@ def _preset(args) -> Preset:
     if workers is None and preset.num_workers is not None and preset.num_workers > preset.num_robots:
         workers = preset.num_robots  # the preset's default, fitted to fewer robots
     return preset if workers is None else dataclasses.replace(preset, num_workers=workers)
+
+
+def _short(value) -> str:
+    return ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
 
 
 def _check_memory(preset: Preset, backend: str) -> None:
@@ -296,6 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=count(0), default=0)
         p.add_argument("--robots", type=count(1), help="override the preset's number of robots")
         p.add_argument("--episodes", type=count(1), help="override the preset's number of episodes")
+        p.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                       help="override any preset field (learning_rate=1e-3) or PPO setting (ppo.lr_schedule=linear, "
+                            "ppo.kl_threshold=0.016, ppo.sigma_init=-1); renames the preset. Repeatable")  # fmt: skip
         p.add_argument("--workers", type=count(1), help="simulation worker processes (default: the preset's, else "
                        "one per core); does not change the results or the run folder")  # fmt: skip
         p.add_argument("--results", default=DEFAULT_RESULTS, help="results folder (default: results)")

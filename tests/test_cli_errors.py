@@ -56,6 +56,8 @@ def test_render_steps_must_be_positive(capsys):
     [
         (["--workers", "3", "--robots", "2"], 2, r"--workers 3 is more than the 2 robots: .* use --workers 1 to 2"),
         (["--robots", "100000"], 1, r"100000 robots need about 3\.\d TB of memory .* this machine has .* available"),
+        (["--set", "ppo.bogus=1"], 2, r"--set: unknown field 'ppo.bogus'; valid: ppo.bounds_loss_coef, .*ppo.tau"),
+        (["--set", "minibatch_size=1000"], 2, r"--set: preset 'smoke': .* not a multiple of minibatch_size 1000"),
     ],
 )
 def test_impossible_combinations_are_refused_before_anything_runs(capsys, tmp_path, args, status, pattern):

@@ -35,6 +35,8 @@ class PPOSettings:
     clip_value: bool = True
     seq_length: int = 4
     bounds_loss_coef: float = 0.0001
+    sigma_init: float = 0.0  # initial log standard deviation of the actions (HumanoidPPO: 0, i.e. std 1)
+    fixed_sigma: bool = True  # True: one learned log std per joint (state-independent); False: the network outputs it
     # Deviations from HumanoidPPO, forced by CPU training:
     mixed_precision: bool = False  # HumanoidPPO: True (CUDA autocast); there is no GPU here
 
@@ -114,6 +116,42 @@ PRESET_CHANGES: dict[str, str] = {
     "cpu": "32 robots, minibatch 1024, 20 episodes: about 3 hours per experiment on 2 cores",
     "smoke": "4 robots, 2 episodes of 64 steps, 16-step epochs, short settling: a whole experiment in seconds",
 }
+
+
+def parse_setting(preset: Preset, text: str) -> tuple[str, object]:
+    """`FIELD=VALUE` for a preset field (`learning_rate=1e-3`) or a PPO one (`ppo.kl_threshold=0.016`), typed as
+    the field's default. Raises ValueError naming the valid fields."""
+    field_name, sep, raw = text.partition("=")
+    owner, _, name = field_name.rpartition(".")
+    if not sep or owner not in ("", "ppo"):
+        raise ValueError(f"--set takes FIELD=VALUE or ppo.FIELD=VALUE, got {text!r}")
+    target = preset.ppo if owner == "ppo" else preset
+    valid = {f.name for f in dataclasses.fields(target)} - {"name", "ppo"}
+    if name not in valid:
+        prefix = "ppo." if owner else ""
+        raise ValueError(f"unknown field {field_name!r}; valid: {', '.join(prefix + v for v in sorted(valid))}")
+    default = getattr(target, name)
+    try:
+        if isinstance(default, bool):
+            if raw.lower() not in ("true", "false"):
+                raise ValueError
+            value: object = raw.lower() == "true"
+        elif isinstance(default, tuple):
+            value = tuple(int(v) for v in raw.split(","))
+        elif default is None:
+            value = None if raw.lower() == "none" else int(raw)
+        else:
+            value = type(default)(raw)
+    except ValueError:
+        raise ValueError(f"{field_name}={raw!r}: expected a {type(default).__name__} like {default!r}") from None
+    return field_name, value
+
+
+def with_settings(preset: Preset, settings: dict[str, object]) -> Preset:
+    """A copy with `parse_setting` results applied (PPO fields as `ppo.NAME`)."""
+    ppo = {k.removeprefix("ppo."): v for k, v in settings.items() if k.startswith("ppo.")}
+    top = {k: v for k, v in settings.items() if not k.startswith("ppo.")}
+    return dataclasses.replace(preset.with_overrides(**top), ppo=dataclasses.replace(preset.ppo, **ppo))
 
 
 def get_preset(name: str) -> Preset:

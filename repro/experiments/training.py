@@ -98,8 +98,8 @@ def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
                     "mu_activation": "None",
                     "sigma_activation": "None",
                     "mu_init": {"name": "default"},
-                    "sigma_init": {"name": "const_initializer", "val": 0},
-                    "fixed_sigma": True,
+                    "sigma_init": {"name": "const_initializer", "val": ppo.sigma_init},
+                    "fixed_sigma": ppo.fixed_sigma,
                 }
             },
             "mlp": {

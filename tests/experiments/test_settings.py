@@ -1,0 +1,42 @@
+"""`repro run --set FIELD=VALUE`: any preset or PPO field, typed, validated, and visible in the run's name."""
+
+import pytest
+
+from repro.experiments.presets import CPU, parse_setting, with_settings
+from repro.experiments.registry import EXPERIMENTS
+from repro.experiments.training import RunSpec, rl_games_params
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("learning_rate=1e-3", ("learning_rate", 1e-3)),
+        ("ppo.kl_threshold=0.016", ("ppo.kl_threshold", 0.016)),
+        ("ppo.lr_schedule=linear", ("ppo.lr_schedule", "linear")),
+        ("ppo.fixed_sigma=False", ("ppo.fixed_sigma", False)),
+        ("ppo.mini_epochs=3", ("ppo.mini_epochs", 3)),
+        ("units=256,128", ("units", (256, 128))),
+    ],
+)
+def test_settings_are_typed_as_the_field(text, expected):
+    """Each value takes its field's type (float, str, bool, int, tuple of ints)."""
+    assert parse_setting(CPU, text) == expected
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [("ppo.bogus=1", "valid: ppo.bounds_loss_coef"), ("lr=1", "valid: activation"), ("learning_rate", "FIELD=VALUE"),
+     ("ppo.fixed_sigma=maybe", "expected a bool"), ("learning_rate=fast", "expected a float")],
+)  # fmt: skip
+def test_bad_settings_name_the_problem_and_the_valid_fields(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_setting(CPU, text)
+
+
+def test_settings_reach_the_rl_games_params():
+    """The initial action noise and the schedule set on the preset are what rl_games is given."""
+    settings = dict(parse_setting(CPU, text) for text in ("ppo.sigma_init=-1.0", "ppo.lr_schedule=linear"))
+    preset = with_settings(CPU, settings)
+    params = rl_games_params(RunSpec(EXPERIMENTS.get_experiment("full"), preset))
+    assert params["network"]["space"]["continuous"]["sigma_init"]["val"] == -1.0
+    assert params["config"]["lr_schedule"] == "linear" and preset.ppo.kl_threshold == CPU.ppo.kl_threshold
