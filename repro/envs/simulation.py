@@ -37,6 +37,7 @@ physical: the start pose is yawed about the vertical (gravity and the plane are 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import sys
 import time
@@ -165,6 +166,7 @@ class Simulation:
         self.joint_ids = [by_name[n][0] for n in JOINT_NAMES]
         self._index_order = np.argsort(self.joint_ids)  # JOINT_NAMES order -> the multibody's degree-of-freedom order
         self._mass_matrix_column = np.argsort(self._index_order)
+        self._mass_matrix_order = np.concatenate([np.arange(6), 6 + self._mass_matrix_column])
         self.lower = np.array([by_name[n][1] for n in JOINT_NAMES])
         self.upper = np.array([by_name[n][2] for n in JOINT_NAMES])
         # body slot k is the child link of joint k - 1 (its link index is the joint's): the same slots on every model
@@ -235,6 +237,7 @@ class Simulation:
         self.ft_point = np.array(point)  # m, the sensor origin in P's link frame
         self.ft_frame = np.array(frame)  # the sensor frame's orientation in P's link frame
         self.ft_axis = np.array(axis)  # the joint's axis in P's link frame
+        self.ft_local = np.stack([self.ft_point, self.ft_parent_com, self.ft_axis], axis=1)  # (S, 3, 3)
 
     def start_orientation(self, prone: bool = False, heading: float = 0.0) -> np.ndarray:
         """PyBullet base orientation that lies the robot on its back (or front), its head toward world +y rotated
@@ -320,10 +323,14 @@ class Simulation:
 
     def mass_matrix(self) -> np.ndarray:
         """The free-floating robot's mass matrix (6 + J, 6 + J): base coordinates first, joints in JOINT_NAMES order."""
+        return self._mass_matrix_raw()[np.ix_(self._mass_matrix_order, self._mass_matrix_order)]
+
+    def _mass_matrix_raw(self) -> np.ndarray:
+        """The mass matrix in the multibody's degree-of-freedom order (fromiter: ~2x faster than np.array here)."""
         q = self.joint_state()[0][self._index_order]
-        matrix = np.array(p.calculateMassMatrix(self.robot, q.tolist(), physicsClientId=self.client))
-        order = np.concatenate([np.arange(6), 6 + self._mass_matrix_column])
-        return matrix[np.ix_(order, order)]
+        rows = p.calculateMassMatrix(self.robot, q.tolist(), physicsClientId=self.client)
+        n = len(rows)
+        return np.fromiter(itertools.chain.from_iterable(rows), np.float64, count=n * n).reshape(n, n)
 
     def apply_and_step(self, torque: np.ndarray) -> None:
         """One physics step with these joint torques (N m, JOINT_NAMES order); TORQUE_CONTROL lasts one step."""
@@ -346,18 +353,19 @@ class Simulation:
         c = self.client
         base_pos, base_orn = p.getBasePositionAndOrientation(self.robot, physicsClientId=c)
         base_lin, base_ang = p.getBaseVelocity(self.robot, physicsClientId=c)
-        states = p.getJointStates(self.robot, self.joint_ids, physicsClientId=c)
-        self._joint_state = (np.array([s[0] for s in states]), np.array([s[1] for s in states]))
+        states = p.getJointStates(self.robot, self.joint_ids, physicsClientId=c)  # `read_states` caches q, qd
         reaction = [states[k][2] for k in self.ft_joint]
         friction = [states[k][3] for k in self.ft_joint]
         links = p.getLinkStates(self.robot, self.link_ids, computeLinkVelocity=1, physicsClientId=c)
+        # one row per link: centre of mass, frame position, frame orientation, linear and angular velocity
+        rows = itertools.chain.from_iterable(s[0] + s[4] + s[5] + s[6] + s[7] for s in links)
+        link = np.fromiter(rows, np.float64, count=16 * len(links)).reshape(len(links), 16)
         contact = np.zeros(len(BODY_NAMES), dtype=bool)
         for cp in p.getContactPoints(self.robot, self.plane, physicsClientId=c):
             contact[self.body_of_link[cp[3] + 1]] = True
         return (
-            base_pos, base_orn, base_lin, base_ang, *self._joint_state,
-            [s[4] for s in links], [s[5] for s in links], [s[0] for s in links], [s[6] for s in links],
-            [s[7] for s in links], contact, reaction, friction, self.time, self.offset,
+            base_pos, base_orn, base_lin, base_ang, [s[0] for s in states], [s[1] for s in states],
+            link, contact, reaction, friction, self.time, self.offset,
         )  # fmt: skip
 
     def close(self) -> None:
@@ -400,7 +408,9 @@ def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np
     config, model = sims[0].config, _one_model(sims)
     stall, damping = model.stall_torque, model.back_emf_damping
     with timer("motor_model"):
-        inverse_inertia = np.linalg.inv(np.stack([sim.mass_matrix() for sim in sims]))[:, 6:, 6:]  # joint block
+        order = sims[0]._mass_matrix_order  # one model: one order, applied to all robots at once
+        raw = np.stack([sim._mass_matrix_raw() for sim in sims])
+        inverse_inertia = np.linalg.inv(raw[:, order][:, :, order])[:, 6:, 6:]  # joint block
         solve = joint_table.motor_solve(inverse_inertia, strength, config.physics_dt, damping)
         lower, upper = np.stack([sim.lower for sim in sims]), np.stack([sim.upper for sim in sims])
     applied = np.zeros_like(torque_command)
@@ -417,6 +427,9 @@ def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np
     for sim in sims:
         sim.time += config.control_dt
     return applied / config.substeps
+
+
+_LINK_COLUMNS = ((0, 3), (3, 6), (6, 10), (10, 13), (13, 16))  # `Simulation._read`'s link rows
 
 
 def _one_model(sims: list[Simulation]) -> Robot:
@@ -436,8 +449,10 @@ def read_states(sims: list[Simulation]) -> RobotState:
     first = sims[0]
     _one_model(sims)
     raw = [np.array(a, dtype=np.float64) for a in zip(*(sim._read() for sim in sims), strict=True)]
-    (base_pos, base_orn, base_lin, base_ang, q, qd, link_pos, link_orn, link_com, link_lin, link_ang, contact,
-     reaction, friction, time, offset) = raw  # fmt: skip
+    base_pos, base_orn, base_lin, base_ang, q, qd, link, contact, reaction, friction, time, offset = raw
+    link_com, link_pos, link_orn, link_lin, link_ang = (link[..., a:b] for a, b in _LINK_COLUMNS)
+    for sim, position, velocity in zip(sims, q, qd, strict=True):
+        sim._joint_state = (position, velocity)  # the next step's first motor-model read
     link_lin = link_lin + cross(link_ang, link_pos - link_com)  # velocity of the frame origin
     native = np.concatenate([base_orn[:, None], link_orn], axis=1)
     if first._links_native:  # V2_7: only the root frame is renamed
@@ -445,7 +460,7 @@ def read_states(sims: list[Simulation]) -> RobotState:
         orientation[:, 0] = multiply(native[:, 0], first.body_frames[0])
     else:
         orientation = multiply(native, first.body_frames)
-    force_torque, sensor_orientation = _force_torque(first, link_pos, link_orn, reaction, friction)
+    force_torque, sensor_orientation = _force_torque(first, link_orn, reaction, friction)
     return RobotState(
         base_position=base_pos,
         base_orientation=orientation[:, 0].copy(),
@@ -465,20 +480,21 @@ def read_states(sims: list[Simulation]) -> RobotState:
     )
 
 
-def _force_torque(sim: Simulation, link_pos, link_orn, reaction, friction) -> tuple[np.ndarray, np.ndarray]:
-    """F/T wrenches (k, S, 6) in their sensor frames and the frames' world orientations (k, S, 4)."""
-    origin = link_pos[:, sim.ft_joint]  # P's frame: the joint above the sensor sits at its origin
+def _force_torque(sim: Simulation, link_orn, reaction, friction) -> tuple[np.ndarray, np.ndarray]:
+    """F/T wrenches (k, S, 6) in their sensor frames and the frames' world orientations (k, S, 4).
+
+    The joint above each sensor sits at the origin of P's link frame, so lever arms are taken from there."""
     rotation = link_orn[:, sim.ft_joint]
     force, moment = reaction[..., :3], reaction[..., 3:]  # P's parent on P and below, about the joint, world axes
-    moment = moment + friction[..., None] * rotate(rotation, sim.ft_axis)  # the velocity motor's axial torque
+    # one rotation for the sensor origin, P's centre of mass and the joint axis (P frame -> world)
+    point, com, axis = np.moveaxis(rotate(rotation[:, :, None], sim.ft_local), 2, 0)
+    moment = moment + friction[..., None] * axis  # the velocity motor's axial torque, left out by Bullet
     weight = sim.ft_parent_mass[:, None] * _GRAVITY  # (S, 3)
-    point = origin + rotate(rotation, sim.ft_point)
-    com = origin + rotate(rotation, sim.ft_parent_com)
     # P in equilibrium under its parent, its weight and the sensor's child side: what P exerts on the child side,
-    # about the sensor; the child side exerts the opposite on P
+    # about the sensor (at `point`, relative to P's origin); the child side exerts the opposite on P
     on_child = force + weight
-    on_child_moment = moment + cross(origin - point, force) + cross(com - point, weight)
+    on_child_moment = moment - cross(point, force) + cross(com - point, weight)
     frame = multiply(rotation, np.broadcast_to(sim.ft_frame, rotation.shape))
-    inverse = conjugate(frame)
-    wrench = np.concatenate([rotate(inverse, -on_child), rotate(inverse, -on_child_moment)], axis=-1)
+    local = rotate(conjugate(frame)[:, :, None], -np.stack([on_child, on_child_moment], axis=2))
+    wrench = local.reshape(*local.shape[:2], 6)
     return wrench, frame
