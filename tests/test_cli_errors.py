@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from repro.cli import main
+from repro.envs.observation import OBSERVATION_SIZE
 
 REPO = Path(__file__).resolve().parents[1]
 SMOKE = ["run", "full", "--preset", "smoke", "--quiet"]
@@ -185,13 +186,14 @@ def test_import_repro_registers_the_env_lazily():
         "obs, reward, terminated, truncated, info = env.step(env.action_space.sample())\n"
         "print(obs.shape, sorted(info['skill_rewards']))\n"
     )
-    assert out.splitlines() == ["[]", "(505,) ['crawl', 'crouch', 'kneel', 'roll_over', 'stand', 'walk']"]
+    skills = "['crawl', 'crouch', 'kneel', 'roll_over', 'stand', 'walk']"
+    assert out.splitlines() == ["[]", f"({OBSERVATION_SIZE},) {skills}"]
     module_form = run_python(
         "import gymnasium as gym\n"
         "env = gym.make('repro.envs:repro/ICubDevelop-v0')\n"  # gymnasium imports the module itself
         "print(env.reset(seed=0)[0].shape)\n"
     )
-    assert module_form.strip() == "(505,)"
+    assert module_form.strip() == f"({OBSERVATION_SIZE},)"
 
 
 def test_the_readme_python_example_runs():

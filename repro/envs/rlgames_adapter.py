@@ -12,7 +12,7 @@ Importing this module registers both. rl_games builds the env from `params.confi
         "episode_steps": 3000,       # any EnvConfig field may also be given at the top level
     }
 
-`step` returns torch tensors: obs (N, 505) float32, rewards (N,) float32, dones (N,) uint8 (terminated or
+`step` returns torch tensors: obs (N, OBSERVATION_SIZE) float32, rewards (N,) float32, dones (N,) uint8 (terminated or
 truncated). `infos` holds torch tensors with a leading robot axis: "time_outs" (bool: truncated by the episode
 window, so rl_games bootstraps the value), "terminated", "physics_blowup", "skill_rewards" {skill: (N,)},
 "achievements" {edge: (N,)} and every other numeric key of the vector env's info, plus the ints "episode_window"

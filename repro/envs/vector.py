@@ -139,7 +139,7 @@ class RobotGroup:
         return self.batch.reset(range(len(self.robot_ids)), self.generators)
 
     def reset(self, window: int) -> np.ndarray:
-        """Reset every robot to start episode window `window`, each seeded with `window_seed`. Returns obs (k, 505)."""
+        """Reset every robot to start episode window `window`, each seeded with `window_seed`. Returns obs (k, O)."""
         self.progress[1] = self.robot_ids[0]
         obs = self._reset_window(window)
         self._finish()
@@ -150,7 +150,7 @@ class RobotGroup:
         """Step every robot; reset those that terminated, or all at the window's end.
 
         Returns:
-            (obs (k, 505) float32, reward (k,), terminated (k,), truncated (k,), physics_blowup (k,), info) where
+            (obs (k, O) float32, reward (k,), terminated (k,), truncated (k,), physics_blowup (k,), info) where
             obs is the fresh observation for robots that were reset, and info maps each key of the step info to a
             (k, ...) array (nested dicts kept nested).
         """
@@ -437,8 +437,8 @@ class VectorEnv:
         hang_timeout: s a worker may go without finishing one robot's reset or step before it is declared hung.
         ray_address: Ray backend only: cluster to join (default `RAY_ADDRESS`, else a local Ray is started).
 
-    `reset() -> obs (N, 505) float32`; `step(actions (N, 32)) -> obs, reward (N,), terminated (N,), truncated (N,),
-    info`, where info has per robot "skill_rewards" {skill: (N,)}, "achievements" {edge: (N,)} (and every other
+    `reset() -> obs (N, O) float32` (O = OBSERVATION_SIZE); `step(actions (N, 32)) -> obs, reward (N,), terminated (N,),
+    truncated (N,), info`, where info has per robot "skill_rewards" {skill: (N,)}, "achievements" {edge: (N,)} (and every other
     numeric key of the single-robot step info), "time_outs" (N,) bool (truncated by the window, not terminated),
     "physics_blowup" (N,) bool, and the window counters "episode" (index k of the window this step belongs to)
     and "window_step" (control steps taken in it, `episode_steps` at its last step). The returned observation of a
@@ -526,7 +526,7 @@ class VectorEnv:
             raise
 
     def reset(self) -> np.ndarray:
-        """Reset every robot together and start a new episode window. Returns obs (N, 505) float32."""
+        """Reset every robot together and start a new episode window. Returns obs (N, O) float32."""
         self.episode += 1
         self.window_step = 0
         parts = self._call("reset", self.episode, f"resetting for episode window {self.episode}")
