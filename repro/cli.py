@@ -10,6 +10,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
 from repro.experiments.registry import EXPERIMENTS
@@ -59,7 +60,8 @@ def _preset(args) -> Preset:
     worker count is where the robots run, not what they compute, so it never renames.
     """
     base = PRESETS[args.preset]
-    wanted = (("robots", "num_robots", args.robots), ("episodes", "episodes", args.episodes))
+    wanted = (("robots", "num_robots", args.robots), ("episodes", "episodes", args.episodes),
+              ("", "robot", getattr(args, "robot", None)))  # fmt: skip
     changed = [(label, key, value) for label, key, value in wanted if value is not None and getattr(base, key) != value]
     preset = base.with_overrides(**{key: value for _, key, value in changed})
     settings = {}
@@ -314,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=count(0), default=0)
         p.add_argument("--robots", type=count(1), help="override the preset's number of robots")
         p.add_argument("--episodes", type=count(1), help="override the preset's number of episodes")
+        p.add_argument("--robot", choices=sorted(ROBOTS), help="robot model (default: the preset's; paper: icub-v3)")
         p.add_argument("--set", action="append", metavar="FIELD=VALUE",
                        help="override any preset field (learning_rate=1e-3) or PPO setting (ppo.lr_schedule=linear, "
                             "ppo.kl_threshold=0.016, ppo.sigma_init=-1); renames the preset. Repeatable")  # fmt: skip

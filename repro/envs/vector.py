@@ -438,11 +438,11 @@ class VectorEnv:
         ray_address: Ray backend only: cluster to join (default `RAY_ADDRESS`, else a local Ray is started).
 
     `reset() -> obs (N, O) float32` (O = OBSERVATION_SIZE); `step(actions (N, 32)) -> obs, reward (N,), terminated (N,),
-    truncated (N,), info`, where info has per robot "skill_rewards" {skill: (N,)}, "achievements" {edge: (N,)} (and every other
-    numeric key of the single-robot step info), "time_outs" (N,) bool (truncated by the window, not terminated),
-    "physics_blowup" (N,) bool, and the window counters "episode" (index k of the window this step belongs to)
-    and "window_step" (control steps taken in it, `episode_steps` at its last step). The returned observation of a
-    robot that terminated, or of every robot at the window's end, is the fresh one after its reset.
+    truncated (N,), info`, where info has per robot "skill_rewards" {skill: (N,)}, "achievements" {edge: (N,)} (and
+    every other numeric key of the single-robot step info), "time_outs" (N,) bool (truncated by the window, not
+    terminated), "physics_blowup" (N,) bool, and the window counters "episode" (index k of the window this step
+    belongs to) and "window_step" (control steps taken in it, `episode_steps` at its last step). The returned
+    observation of a robot that terminated, or of every robot at the window's end, is the fresh one after its reset.
     """
 
     def __init__(

@@ -59,7 +59,7 @@ class RunSpec:
 
 def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
     """The environment of an experiment at a preset: the experiment's switches, the preset's episode length."""
-    simulation = SimulationConfig()
+    simulation = SimulationConfig(robot=preset.robot)
     if preset.settle_steps is not None:
         simulation = dataclasses.replace(simulation, settle_steps=preset.settle_steps)
     return EnvConfig(
@@ -208,6 +208,7 @@ def run_metadata(spec: RunSpec, params: dict, status: str, **extra) -> dict[str,
         "seed": spec.seed,
         "status": status,
         "num_robots": spec.preset.num_robots,
+        "robot": spec.preset.robot,
         "episodes": spec.preset.episodes,
         "config": jsonable({"experiment": spec.experiment, "preset": spec.preset, "rl_games": params}),
         "git_commit": git_commit(),

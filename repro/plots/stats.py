@@ -269,6 +269,9 @@ def deployment_ratio(reference: pd.DataFrame, deployed: pd.DataFrame) -> pd.Data
     return out
 
 
+LEGACY_ROBOT = "icub-v2_7"  # runs whose run.json predates the robot choice used V2_7
+
+
 def scale_label(runs: Mapping[RunKey, Mapping[str, Any]]) -> str:
     """One line stating preset, robots and seeds of some runs, e.g. `preset cpu, 64 robots, seed 0`.
 
@@ -280,9 +283,10 @@ def scale_label(runs: Mapping[RunKey, Mapping[str, Any]]) -> str:
     presets = sorted({k.preset for k in runs})
     robots = sorted({int(m["num_robots"]) for m in runs.values()})
     seeds = sorted({k.seed for k in runs})
+    models = sorted({m.get("robot", LEGACY_ROBOT) for m in runs.values()})
     parts = [
         "preset " + "/".join(presets),
-        "/".join(str(r) for r in robots) + (" robot" if robots == [1] else " robots"),
+        "/".join(str(r) for r in robots) + (" robot" if robots == [1] else " robots") + " " + "/".join(models),
         ("seed " if len(seeds) == 1 else "seeds ") + ",".join(str(s) for s in seeds),
     ]
     label = ", ".join(parts)

@@ -40,3 +40,21 @@ def test_settings_reach_the_rl_games_params():
     params = rl_games_params(RunSpec(EXPERIMENTS.get_experiment("full"), preset))
     assert params["network"]["space"]["continuous"]["sigma_init"]["val"] == -1.0
     assert params["config"]["lr_schedule"] == "linear" and preset.ppo.kl_threshold == CPU.ppo.kl_threshold
+
+
+def test_the_paper_preset_trains_the_v3_robot_and_a_run_records_its_robot(tmp_path):
+    """`paper` simulates the V3 iCub (as the paper does); `--robot` picks another model, renames the preset and is
+    recorded in run.json, whence figure titles read it."""
+    from repro.cli import main
+    from repro.experiments.presets import PAPER, SMOKE
+    from repro.experiments.training import env_config
+    from repro.plots.stats import scale_label
+    from repro.results import RunKey, read_run
+
+    full = EXPERIMENTS.get_experiment("full")
+    assert env_config(full, PAPER).simulation.robot == "icub-v3"
+    assert env_config(full, SMOKE).simulation.robot == "icub-v2_7"
+    assert main(["run", "full", "--preset", "smoke", "--robot", "icub-v3", "--quiet", "--results", str(tmp_path)]) == 0
+    meta = read_run(tmp_path / "full" / "smoke-icub-v3-seed0")
+    assert meta["robot"] == "icub-v3"
+    assert "icub-v3" in scale_label({RunKey("full", "smoke-icub-v3", 0): meta})

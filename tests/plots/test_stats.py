@@ -141,11 +141,13 @@ def test_deployment_ratio_of_medians():
 
 
 def test_scale_label_states_preset_robots_and_scale():
-    """The label names preset, robots and seeds, and flags non-paper presets and unfinished runs."""
+    """The label names preset, robots, robot model and seeds, and flags non-paper presets and unfinished runs (a run
+    that does not name its model predates the choice: V2_7)."""
     cpu = {RunKey("full", "cpu", 0): {"num_robots": 64, "status": "running"}}
-    assert stats.scale_label(cpu) == "preset cpu, 64 robots, seed 0 (not paper scale) [running]"
-    paper = {RunKey("full", "paper", s): {"num_robots": 12288, "status": "finished"} for s in (0, 1)}
-    assert stats.scale_label(paper) == "preset paper, 12288 robots, seeds 0,1"
+    assert stats.scale_label(cpu) == "preset cpu, 64 robots icub-v2_7, seed 0 (not paper scale) [running]"
+    finished_v3 = {"num_robots": 12288, "status": "finished", "robot": "icub-v3"}
+    paper = {RunKey("full", "paper", s): finished_v3 for s in (0, 1)}
+    assert stats.scale_label(paper) == "preset paper, 12288 robots icub-v3, seeds 0,1"
 
 
 def with_pass_steps(frame: pd.DataFrame, rng: np.random.Generator) -> pd.DataFrame:
