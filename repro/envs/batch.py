@@ -16,6 +16,7 @@ import numpy as np
 from repro.envs.observation import OBSERVATION_SIZE, build_observation
 from repro.envs.simulation import Simulation, StepTimer, _untimed, read_states, step_robots
 from repro.envs.state import RobotState
+from repro.errors import EnvClosedError
 
 RewardFunction = Callable[[RobotState], Any]
 
@@ -79,6 +80,7 @@ class RobotBatch:
 
         Returns their observations.
         """
+        self._check_open()
         robots = list(robots)
         config = self.config
         for i, generator in zip(robots, generators, strict=True):
@@ -122,6 +124,7 @@ class RobotBatch:
             up is terminated with reward 0, keeps its last good observation and state, and its reward info is that
             of its last good state.
         """
+        self._check_open()
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         timer = self.timer
@@ -180,6 +183,10 @@ class RobotBatch:
         )
         self._stagnant = np.where(still, self._stagnant + 1, 0)
         return (self._stagnant >= config.stagnation_steps) & (self.steps >= config.stagnation_min_step)
+
+    def _check_open(self) -> None:
+        if not self.sims:
+            raise EnvClosedError("the env is closed: make a new one to go on")
 
     def close(self) -> None:
         for sim in self.sims:

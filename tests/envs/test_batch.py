@@ -92,3 +92,16 @@ def test_a_blown_up_robot_ends_alone_and_keeps_its_last_good_observation():
     assert terminated[1] and reward[1] == 0.0 and np.array_equal(obs[1], before[1])
     assert not terminated[0] and not np.array_equal(obs[0], before[0])
     batch.close()
+
+
+def test_a_closed_env_says_so_in_one_line():
+    """Stepping or resetting a closed env raises EnvClosedError (a RuntimeError), not an IndexError from inside."""
+    from repro.errors import EnvClosedError
+
+    env = ICubDevelopEnv(CONFIG, reward=make_reward("graph"))
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(EnvClosedError, match="closed"):
+        env.step(np.zeros(32))
+    with pytest.raises(RuntimeError, match="closed"):
+        env.reset(seed=0)
