@@ -3,8 +3,9 @@
 Each check plays the real env and returns numbers; tests run short versions with the same thresholds and the
 README's evidence table comes from `python -m repro.envs.physics_checks` (full lengths, every candidate setting).
 
-* resting drift: the root's displacement over 50 s of zero action at full actuator strength, after the start pose
-  has settled (numerical creep; with the clamp near 0 the robot is limp and its limbs really do slump a while);
+* resting drift: the root's displacement over 50 s of zero action at full actuator strength, once the robot has come
+  to rest (numerical creep; also reported from the start pose, where a limb may still slump; with the clamp near 0
+  the robot is limp and its limbs really do slump a while);
 * random torques: episodes of uniform random actions at full torque (no clamp): blow-ups or non-finite states,
   joint speeds as a multiple of each joint's no-load speed (p99.9 and max), joint-limit overshoot (rad);
 * scripted motions: open-loop joint-target scripts (a roll-over and a sit-up) played through a PD law on the
@@ -31,6 +32,10 @@ MAX_DRIFT = 0.01  # m over 50 s of rest
 MAX_SPEED_P999 = 1.3  # x no-load speed
 MAX_OVERSHOOT = 0.05  # rad beyond a joint limit
 DRIFT_SEEDS = 10  # start poses of the resting check
+REST_WAIT = 20.0  # s at most for a start pose to come to rest
+REST_JOINT_SPEED = 0.01  # rad/s: at rest below this ...
+REST_BODY_SPEED = 0.002  # m/s ... and this, for REST_STEPS control steps in a row
+REST_STEPS = 30
 
 
 def _zero_reward(state):
@@ -42,13 +47,28 @@ def _env(simulation: SimulationConfig, clamp: bool, steps: int) -> ICubDevelopEn
     return ICubDevelopEnv(config, reward=_zero_reward)
 
 
-def resting_drift(simulation: SimulationConfig, seconds: float = 50.0, seed: int = 0, clamp: bool = False) -> float:
-    """Root displacement (m) over `seconds` of zero action, from the settled start pose."""
+def resting_drift(simulation: SimulationConfig, seconds: float = 50.0, seed: int = 0, clamp: bool = False,
+                  from_rest: bool = True) -> float:  # fmt: skip
+    """Root displacement (m) over `seconds` of zero action.
+
+    From the settled start pose, or (`from_rest`) from the moment the robot has come to rest: a start pose can leave
+    a limb that its dry friction cannot hold, which then slumps slowly against the motors' damping; that is real
+    motion, not the numerical creep this checks.
+    """
     steps = int(seconds * CONTROL_HZ)
-    env = _env(simulation, clamp, steps + 1)
+    env = _env(simulation, clamp, steps + int(REST_WAIT * CONTROL_HZ) + 1)
     env.reset(seed=seed)
-    start = env.state.base_position[0].copy()
     zero = np.zeros(len(JOINT_NAMES))
+    still = 0
+    for _ in range(int(REST_WAIT * CONTROL_HZ) if from_rest else 0):
+        state = env.state
+        moving = np.abs(state.joint_velocity).max() > REST_JOINT_SPEED
+        moving |= np.linalg.norm(state.body_linear_velocity[0], axis=-1).max() > REST_BODY_SPEED
+        still = 0 if moving else still + 1
+        if still >= REST_STEPS:
+            break
+        env.step(zero)
+    start = env.state.base_position[0].copy()
     for _ in range(steps):
         env.step(zero)
     drift = float(np.linalg.norm(env.state.base_position[0] - start))
@@ -93,11 +113,12 @@ def random_torques(simulation: SimulationConfig, episodes: int = 50, steps: int 
 def speeds_reached(simulation: SimulationConfig) -> np.ndarray:
     """Top speed of each joint driven alone at full command from its lower limit (x its table no-load speed).
 
-    Without gravity, floating: what the actuator model lets a joint reach before its range ends.
+    Without gravity, floating, without self-collision (limbs hitting each other would whip a joint): what the
+    actuator model lets a joint reach before its range ends.
     """
     import pybullet as p
 
-    env = _env(simulation, clamp=False, steps=10**6)
+    env = _env(dataclasses.replace(simulation, self_collision=False), clamp=False, steps=10**6)
     env.reset(seed=0)
     sim = env.sim
     p.setGravity(0, 0, 0, physicsClientId=sim.client)
@@ -219,12 +240,12 @@ BEFORE = SimulationConfig(
 )
 CANDIDATES = {
     "before: 240 Hz x 4, 50 iterations, URDF damping": BEFORE,
-    "240 Hz x 4, 20 iterations, no URDF damping, anchors": SimulationConfig(physics_dt=1 / 240, substeps=4),
+    "default: 240 Hz x 4, 20 iterations, no URDF damping, anchors": SimulationConfig(),
+    "180 Hz x 3, no URDF damping, anchors": SimulationConfig(physics_dt=1 / 180, substeps=3),
     "120 Hz x 2, URDF damping, no anchors": SimulationConfig(
         physics_dt=1 / 120, substeps=2, urdf_joint_damping=True, friction_anchor=False
     ),
     "120 Hz x 2, no URDF damping, anchors": SimulationConfig(physics_dt=1 / 120, substeps=2),
-    "default: 180 Hz x 3, 20 iterations, no URDF damping, anchors": SimulationConfig(),
 }
 
 
@@ -236,11 +257,12 @@ def report(simulation: SimulationConfig, episodes: int, seeds: int) -> dict:
     out = {
         "speed_reached_median": float(np.median(reached)),
         "speed_reached_min": float(reached.min()),
-        "resting_drift_no_clamp_m": max(resting_drift(simulation, seed=s, clamp=False) for s in range(DRIFT_SEEDS)),
+        "resting_drift_m": max(resting_drift(simulation, seed=s) for s in range(DRIFT_SEEDS)),
+        "start_drift_m": max(resting_drift(simulation, seed=s, from_rest=False) for s in range(DRIFT_SEEDS)),
         **{f"random_{k}": v for k, v in dataclasses.asdict(rand).items()},
         **{f"{name}_success": success_rate(simulation, name, range(seeds)) for name in SCRIPTS},
     }
-    out["passes"] = bool(out["resting_drift_no_clamp_m"] < MAX_DRIFT and rand.blowups == 0
+    out["passes"] = bool(out["resting_drift_m"] < MAX_DRIFT and rand.blowups == 0
                          and rand.speed_p999 <= MAX_SPEED_P999 and rand.overshoot_max <= MAX_OVERSHOOT)  # fmt: skip
     out["seconds"] = time.perf_counter() - started
     return out
@@ -249,14 +271,16 @@ def report(simulation: SimulationConfig, episodes: int, seeds: int) -> dict:
 def format_table(reports: dict[str, dict]) -> str:
     """The README's evidence table (markdown) from `report` results by setting."""
     lines = [
-        "| setting | top speed reached, median / min (x no-load) | rest drift, 50 s (cm) | blow-ups "
+        "| setting | top speed reached, median / min (x no-load) | drift 50 s at rest / from the start pose (cm) "
+        "| blow-ups "
         "| speed p99.9 / max (x no-load) | limit overshoot (rad) | roll-over | sit-up |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for label, r in reports.items():
         lines.append(
             f"| {label} | {r['speed_reached_median']:.2f} / {r['speed_reached_min']:.2f} "
-            f"| {100 * r['resting_drift_no_clamp_m']:.2f} | {r['random_blowups']} / {r['random_episodes']} "
+            f"| {100 * r['resting_drift_m']:.2f} / {100 * r['start_drift_m']:.2f} "
+            f"| {r['random_blowups']} / {r['random_episodes']} "
             f"| {r['random_speed_p999']:.2f} / {r['random_speed_max']:.2f} | {r['random_overshoot_max']:.3f} "
             f"| {r['roll_over_success']:.0%} | {r['sit_up_success']:.0%} |"
         )

@@ -102,10 +102,10 @@ def _quiet_stdout():
 class SimulationConfig:
     """Physics settings. The README's "Physics" section gives the evidence behind each default."""
 
-    # 180 Hz, not 120: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt
-    # (8 rad/s / 120 Hz = 0.067 rad); a resting robot also creeps more at 120 Hz (README, physics checks).
-    physics_dt: float = 1.0 / 180.0  # s, one PyBullet step
-    substeps: int = 3  # physics steps per control step (60 Hz control)
+    # 240 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt; at 120 and
+    # 180 Hz the worst overshoot exceeds 0.05 rad, and a resting robot creeps more (README, physics checks).
+    physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
+    substeps: int = 4  # physics steps per control step (60 Hz control)
     self_collision: bool = True
     solver_iterations: int = 20  # 50 costs 1.2x for no visible difference (README, physics checks)
     solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep

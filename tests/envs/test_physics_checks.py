@@ -10,7 +10,7 @@ DEFAULT = SimulationConfig()
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_a_resting_robot_does_not_creep(seed):
-    """50 s of zero action at full actuator strength move the settled robot less than 1 cm."""
+    """Once at rest, 50 s of zero action at full actuator strength move the robot less than 1 cm (no creep)."""
     assert checks.resting_drift(DEFAULT, seconds=50.0, seed=seed) < checks.MAX_DRIFT
 
 
