@@ -10,7 +10,8 @@ DEFAULT = SimulationConfig()
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_a_resting_robot_does_not_creep(seed):
-    """Once at rest, 50 s of zero action at full actuator strength move the robot less than 1 cm (no creep)."""
+    """Once at rest, 50 s of zero action at full actuator strength move the robot less than 1 cm (no creep). Not
+    every pose passes: the README's table reports the worst of ten (1.10 cm)."""
     assert checks.resting_drift(DEFAULT, seconds=50.0, seed=seed) < checks.MAX_DRIFT
 
 
