@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from repro.envs.observation import OBSERVATION_SIZE, build_observation
-from repro.envs.simulation import Simulation, StepTimer, _untimed, read_states, step_robots
+from repro.envs.simulation import Simulation, StepTimer, read_states, step_robots, untimed
 from repro.envs.state import RobotState
 from repro.errors import EnvClosedError
 
@@ -64,7 +64,7 @@ class RobotBatch:
         self._stagnant = np.zeros(count, np.int64)
         self.observation = np.zeros((count, OBSERVATION_SIZE), np.float32)
         self.state: RobotState | None = None  # all k robots, after the last step or reset
-        self.timer = _untimed  # `time_steps()` swaps in a StepTimer
+        self.timer = untimed  # `time_steps()` swaps in a StepTimer
 
     def time_steps(self) -> StepTimer:
         """Start timing every part of `step` (for `repro bench`); returns the timer that sums them."""
@@ -150,7 +150,7 @@ class RobotBatch:
         observation[blowup] = self.observation[blowup]
         self.state, self.observation = state, observation
         info = {"clamp_coefficient": clamp, "physics_blowup": blowup, **info}
-        if timer is not _untimed:
+        if timer is not untimed:
             timer.steps += 1
         return observation.copy(), reward, terminated, truncated, info
 

@@ -197,7 +197,7 @@ class Simulation:
             self._filter_resting_contacts()
         self._joint_state: tuple[np.ndarray, np.ndarray] | None = None  # (q, qd) as last read, None once stale
         with _quiet_stdout():  # Bullet warns about float-rounded joint axes when it builds its dynamics tree
-            self.mass_matrix()
+            self._mass_matrix_raw()
         self._fresh = p.saveState(physicsClientId=c)  # restored at every reset: no solver warm-start carries over
         self.time = 0.0
         self.offset = np.zeros(3)
@@ -321,10 +321,6 @@ class Simulation:
             self._joint_state = (np.array([s[0] for s in states]), np.array([s[1] for s in states]))
         return self._joint_state
 
-    def mass_matrix(self) -> np.ndarray:
-        """The free-floating robot's mass matrix (6 + J, 6 + J): base coordinates first, joints in JOINT_NAMES order."""
-        return self._mass_matrix_raw()[np.ix_(self._mass_matrix_order, self._mass_matrix_order)]
-
     def _mass_matrix_raw(self) -> np.ndarray:
         """The mass matrix in the multibody's degree-of-freedom order (fromiter: ~2x faster than np.array here)."""
         q = self.joint_state()[0][self._index_order]
@@ -394,11 +390,11 @@ class StepTimer:
         return {part: 1e3 * s / max(self.steps, 1) for part, s in self.seconds.items()}
 
 
-def _untimed(part: str):
+def untimed(part: str):
     return contextlib.nullcontext()
 
 
-def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np.ndarray, timer=_untimed) -> np.ndarray:
+def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np.ndarray, timer=untimed) -> np.ndarray:
     """Advance every simulation one control step under `torque_command` (k, J) N m through the motor model.
 
     `strength` (k,) in [0, 1] scales the whole actuator (the clamp coefficient): its torque and its back-EMF damping,

@@ -31,6 +31,17 @@ def _unlock(sim: Simulation) -> None:
                                 physicsClientId=sim.client)  # fmt: skip
 
 
+def _settled_locked_state(sim: Simulation):
+    """The state after 30 zero-torque steps with every joint locked (the joints' friction restored after)."""
+    _lock(sim)
+    try:
+        for _ in range(30):
+            sim.step(np.zeros(32))
+        return sim.state()
+    finally:
+        _unlock(sim)
+
+
 def _world_wrench(state, slot: int) -> tuple[np.ndarray, np.ndarray]:
     frame = state.sensor_orientation[0, slot]
     return rotate(frame, state.force_torque[0, slot, :3]), rotate(frame, state.force_torque[0, slot, 3:])
@@ -51,11 +62,8 @@ def test_a_hanging_robot_reads_the_weight_and_moment_of_what_hangs_below_each_se
     sim.set_pose([0, 0, 2], orientation, (sim.lower + sim.upper) / 2)
     weld = p.createConstraint(sim.robot, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [0, 0, 2],
                               childFrameOrientation=orientation, physicsClientId=c)  # fmt: skip
-    _lock(sim)
     try:
-        for _ in range(30):
-            sim.step(np.zeros(32))
-        state = sim.state()
+        state = _settled_locked_state(sim)
         weight = sim.model.weight
         for slot, name in enumerate(FORCE_TORQUE_SENSORS):
             link = sim.joint_ids[sim.ft_joint[slot]]  # the sensor's parent link P, with its child merged in
@@ -73,7 +81,6 @@ def test_a_hanging_robot_reads_the_weight_and_moment_of_what_hangs_below_each_se
             assert mass > 0.2  # something hangs below every sensor
     finally:
         p.removeConstraint(weld, physicsClientId=c)
-        _unlock(sim)
 
 
 def test_a_standing_robot_reads_its_weight_on_its_feet(sim):
@@ -86,18 +93,12 @@ def test_a_standing_robot_reads_its_weight_on_its_feet(sim):
     q = np.clip(np.zeros(32), sim.lower, sim.upper)
     sim.set_pose([0, 0, 1.5], orientation, q)
     sim.set_pose([0, 0, 1.5 - sim.ground_clearance() - 0.001], orientation, q)
-    _lock(sim)
-    try:
-        for _ in range(30):
-            sim.step(np.zeros(32))
-        state = sim.state()
-        weight = sim.model.weight
-        feet = [_world_wrench(state, FORCE_TORQUE_SENSORS.index(f"{side}_foot"))[0] for side in "lr"]
-        total = feet[0] + feet[1]
-        assert total[2] == pytest.approx(weight, rel=0.10)
-        assert np.linalg.norm(total[:2]) < 0.05 * weight
-        arm = _world_wrench(state, FORCE_TORQUE_SENSORS.index("l_arm"))[0]
-        assert -0.1 * weight < arm[2] < 0  # the hanging arm pulls down on the shoulder
-        assert state.body_position[0, 0, 2] > 0.4  # still upright
-    finally:
-        _unlock(sim)
+    state = _settled_locked_state(sim)
+    weight = sim.model.weight
+    feet = [_world_wrench(state, FORCE_TORQUE_SENSORS.index(f"{side}_foot"))[0] for side in "lr"]
+    total = feet[0] + feet[1]
+    assert total[2] == pytest.approx(weight, rel=0.10)
+    assert np.linalg.norm(total[:2]) < 0.05 * weight
+    arm = _world_wrench(state, FORCE_TORQUE_SENSORS.index("l_arm"))[0]
+    assert -0.1 * weight < arm[2] < 0  # the hanging arm pulls down on the shoulder
+    assert state.body_position[0, 0, 2] > 0.4  # still upright
