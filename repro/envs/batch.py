@@ -15,7 +15,7 @@ import numpy as np
 
 from repro.envs.observation import OBSERVATION_SIZE, build_observation
 from repro.envs.simulation import Simulation, StepTimer, read_states, step_robots, untimed
-from repro.envs.state import RobotState
+from repro.envs.state import ARRAY_FIELDS, RobotState
 from repro.errors import EnvClosedError
 
 RewardFunction = Callable[[RobotState], Any]
@@ -95,8 +95,8 @@ class RobotBatch:
         if self.state is None or mask.all():
             self.state = fresh if mask.all() else read_states(self.sims)
         else:
-            for f in dataclasses.fields(RobotState):
-                getattr(self.state, f.name)[robots] = getattr(fresh, f.name)
+            for name in ARRAY_FIELDS:
+                getattr(self.state, name)[robots] = getattr(fresh, name)
         self.observation[robots] = self._observe(fresh)
         return self.observation[robots].copy()
 
@@ -137,8 +137,8 @@ class RobotBatch:
         with timer("checks"):
             blowup = self._blown_up(state)
             if blowup.any():
-                for f in dataclasses.fields(RobotState):
-                    getattr(state, f.name)[blowup] = getattr(self.state, f.name)[blowup]
+                for name in ARRAY_FIELDS:
+                    getattr(state, name)[blowup] = getattr(self.state, name)[blowup]
         with timer("reward"):
             reward, info = self._reward(state)
         reward[blowup] = 0.0

@@ -473,6 +473,7 @@ def read_states(sims: list[Simulation]) -> RobotState:
         force_torque=force_torque,
         sensor_orientation=sensor_orientation,
         world_offset=offset,
+        robot=first.model.name,
     )
 
 

@@ -42,7 +42,7 @@ class RobotState:
     `sensor_orientation` (N, S, 4). Both default to zero wrenches and identity frames (states built by hand).
     Positions are in the robot's own cell of the world grid; `world_offset` (N, 3) is the cell's place in the world
     (world coordinates = position + offset; zero by default). Kept apart so that everything relative (rewards, the
-    ego-centric observation) is bit for bit the same wherever the cell is.
+    ego-centric observation) is bit for bit the same wherever the cell is. `robot` names the model all N robots are.
     """
 
     base_position: np.ndarray  # (N, 3)
@@ -60,6 +60,7 @@ class RobotState:
     force_torque: np.ndarray = field(default=None)  # (N, S, 6) N and N m, sensor frames
     sensor_orientation: np.ndarray = field(default=None)  # (N, S, 4) world orientation of each sensor frame
     world_offset: np.ndarray = field(default=None)  # (N, 3) m, the robot's grid cell: world = position + offset
+    robot: str = "icub-v2_7"  # the robot model's name (`repro.envs.robots`): rewards read its body geometry
 
     def __post_init__(self) -> None:
         n, s = self.base_position.shape[0], len(FORCE_TORQUE_SENSORS)
@@ -89,13 +90,21 @@ class RobotState:
 
     @staticmethod
     def stack(states: list[RobotState]) -> RobotState:
-        """Concatenate states of several robot groups along the robot axis."""
-        return RobotState(**{f.name: np.concatenate([getattr(s, f.name) for s in states]) for f in fields(RobotState)})
+        """Concatenate states of several robot groups (of one model) along the robot axis."""
+        models = {s.robot for s in states}
+        if len(models) != 1:
+            raise ValueError(f"states of different robot models cannot be stacked: {sorted(models)}")
+        arrays = {name: np.concatenate([getattr(s, name) for s in states]) for name in ARRAY_FIELDS}
+        return RobotState(**arrays, robot=states[0].robot)
 
     def select(self, index) -> RobotState:
         """The robots at `index` (an int, slice or mask), keeping the robot axis."""
         index = np.atleast_1d(np.arange(self.num_robots)[index])
-        return RobotState(**{f.name: getattr(self, f.name)[index] for f in fields(RobotState)})
+        return RobotState(**{name: getattr(self, name)[index] for name in ARRAY_FIELDS}, robot=self.robot)
+
+
+# The per-robot array fields (all but the model's name).
+ARRAY_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(RobotState) if f.name != "robot")
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

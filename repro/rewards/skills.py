@@ -26,8 +26,9 @@ rotates away from the anatomical axes, so the root orientation is not used). The
 (the head direction) weighted by how vertical the chest normal is, so that a robot on all fours (chest facing
 down) or on its back has its head direction as forward.
 
-Heights were measured by putting the model in canonical poses with `Simulation.set_pose` (lying poses settled for
-1 s with zero torque) and are re-measured by `tests/rewards/test_pose_semantics.py`.
+Heights depend on the robot model (`BODY_GEOMETRY`, one `BodyGeometry` per model, chosen by its name). They were
+measured by putting each model in canonical poses with `Simulation.set_pose` (lying poses settled for 1 s with zero
+torque) and are re-measured by `tests/rewards/test_pose_semantics.py`.
 """
 
 from __future__ import annotations
@@ -53,32 +54,84 @@ UPRIGHT_FACING_UP = 0.0  # chest normal . up with the spine vertical
 THIGH_FORWARD_MIN = np.sin(np.pi / 4)  # legs are "brought forward" when the thighs are >= 45 deg ahead of vertical
 SHIN_UP_MIN = np.cos(np.pi / 4)  # feet under the knees: shins within 45 deg of vertical
 
-# Heights of the root (pelvis) centre of mass and of the shoulder joints, measured on the model (see module doc).
-STAND_PELVIS_HEIGHT = 0.585  # m; standing, q = 0 (elbows at their 0.26 rad limit), soles on the ground
-CROUCH_PELVIS_HEIGHT = 0.290  # m; squat: hip_pitch 1.8, knee -2.1, ankle_pitch -0.3 rad (feet flat), torso upright
-HANDS_KNEES_PELVIS_HEIGHT = 0.351  # m; on hands and knees: thighs vertical, straight arms, both touching
-HANDS_KNEES_SHOULDER_HEIGHT = 0.437  # m; same pose (the arms are longer than the thighs: the back slopes)
-PRONE_PELVIS_HEIGHT = 0.101  # m; lying face down, settled
-PRONE_SHOULDER_HEIGHT = 0.071  # m; same pose
-HIP_WIDTH = 0.140  # m; distance between the knee joints standing at q = 0 (legs parallel, hip width)
 
 STAND_HEIGHT_FRACTION = 0.9  # the pelvis is "up" at >= 90% of its standing height (knees a little bent)
 HANDS_KNEES_HEIGHT_TOLERANCE = 0.15  # fraction either side of the hands-and-knees heights
-KNEES_CLOSE_MAX = 1.5 * HIP_WIDTH  # m; knees "close" when no more than 1.5 hip widths apart
+KNEES_CLOSE_HIP_WIDTHS = 1.5  # knees are "close" when no more than this many hip widths apart
 
-# Speeds. Slow on purpose: a first gait. For the 0.51 m leg (hip to sole) of this model, 0.3 m/s is a Froude
-# number v^2 / (g L) of 0.018, deep in the walking range (< 0.5).
+
+@dataclass(frozen=True)
+class BodyGeometry:
+    """One robot model's measurements in the canonical poses (lengths in m; see module doc)."""
+
+    stand_pelvis_height: float  # standing, q = 0 clipped into the limits, soles on the ground
+    crouch_pelvis_height: float  # squatting, torso upright, feet flat (the deepest squat the knees allow)
+    hands_knees_pelvis_height: float  # on hands and knees, straight arms
+    hands_knees_shoulder_height: float  # same pose (the arms are longer than the thighs: the back slopes)
+    prone_pelvis_height: float  # lying face down, settled
+    prone_shoulder_height: float  # same pose
+    hip_width: float  # distance between the knee joints standing at q = 0 (legs parallel)
+    knee_bodies: tuple[tuple[str, ...], tuple[str, ...]]  # (left, right): the bodies whose contact is that knee's
+
+    @property
+    def knees_close_max(self) -> float:
+        """m; the largest knee separation that counts as knees close."""
+        return KNEES_CLOSE_HIP_WIDTHS * self.hip_width
+
+    @property
+    def feet_only_margin(self) -> int:
+        """Contacts that break "only the feet touch" (each non-foot body, and no foot down) in the hands-and-knees
+        pose that precedes crouching and standing: the hands and the knee bodies down, the feet in the air."""
+        return len(HAND_BODIES) + sum(len(bodies) for bodies in self.knee_bodies) + 1
+
+
+# Measured per model on the poses of tests/rewards/conftest.py (and re-measured there, within 5 mm).
+BODY_GEOMETRY: dict[str, BodyGeometry] = {
+    # squat: hip_pitch 1.8, knee -2.1, ankle_pitch -0.3 rad; hands and knees: thighs vertical, knees bent 2.0 rad
+    "icub-v2_7": BodyGeometry(
+        stand_pelvis_height=0.585,  # elbows at their 0.26 rad limit
+        crouch_pelvis_height=0.290,
+        hands_knees_pelvis_height=0.351,
+        hands_knees_shoulder_height=0.437,
+        prone_pelvis_height=0.101,
+        prone_shoulder_height=0.071,
+        hip_width=0.140,
+        knee_bodies=(("l_lower_leg",), ("r_lower_leg",)),  # the shin link carries the knee
+    ),
+    # V3's knees bend to 1.22 rad only: the squat is a parallel one (thighs level, knees at that limit, feet flat),
+    # and on hands and knees the thighs lean back 0.45 rad so the shins lie flat, ankles stretched to lift the toes.
+    # Its knee cap is part of the thigh mesh: kneeling touches both the thigh and the shin link.
+    "icub-v3": BodyGeometry(
+        stand_pelvis_height=0.656,
+        crouch_pelvis_height=0.360,
+        hands_knees_pelvis_height=0.324,
+        hands_knees_shoulder_height=0.522,
+        prone_pelvis_height=0.089,
+        prone_shoulder_height=0.120,
+        hip_width=0.167,
+        knee_bodies=(("l_upper_leg", "l_lower_leg"), ("r_upper_leg", "r_lower_leg")),
+    ),
+}
+DEFAULT_GEOMETRY = BODY_GEOMETRY["icub-v2_7"]
+
+
+def body_geometry(robot: str) -> BodyGeometry:
+    """The geometry of the robot model called `robot`; unknown names raise with the valid ones."""
+    try:
+        return BODY_GEOMETRY[robot]
+    except KeyError:
+        raise KeyError(f"no body geometry for robot {robot!r}; valid: {', '.join(BODY_GEOMETRY)}") from None
+
+
+# Speeds. Slow on purpose: a first gait. For V2_7's 0.51 m leg (hip to sole), 0.3 m/s is a Froude number
+# v^2 / (g L) of 0.018, deep in the walking range (< 0.5); V3's longer leg is deeper still.
 WALK_SPEED = 0.3  # m/s, forward root speed at which walking is fully rewarded
 CRAWL_SPEED = 0.15  # m/s, the same for crawling (half the walking target)
 
 # Contacts. Bodies after PyBullet merged the fixed links: the foot and sole are part of *_ankle_2.
 FOOT_BODIES = ("l_ankle_1", "l_ankle_2", "r_ankle_1", "r_ankle_2")
 HAND_BODIES = {"l": ("l_forearm", "l_wrist_1", "l_hand"), "r": ("r_forearm", "r_wrist_1", "r_hand")}
-KNEE_BODIES = {"l": ("l_lower_leg",), "r": ("r_lower_leg",)}  # the shin link carries the knee
 HANDS_KNEES_SUPPORTS = 4  # two hands and two knees
-# Contacts that break "only the feet touch" (each non-foot body, and no foot down) in the hands-and-knees pose
-# that precedes crouching and standing: four supports down, the feet in the air.
-FEET_ONLY_MARGIN = HANDS_KNEES_SUPPORTS + 1
 
 # Where the skill's passing score sits (used on the edges out of the skill and to mark it `passed` in results).
 # Each is above the skill's value in every canonical pose that precedes it (tests/rewards/test_pose_semantics.py;
@@ -217,8 +270,10 @@ def _length(vectors: np.ndarray) -> np.ndarray:
     return np.maximum(np.sqrt(np.einsum("ij,ij->i", vectors, vectors)), 1e-9)
 
 
-def posture(state: RobotState) -> Posture:
-    """Reduce a robot state to the measurements the skills are defined on."""
+def posture(state: RobotState, body: BodyGeometry | None = None) -> Posture:
+    """Reduce a robot state to the measurements the skills are defined on (`body`, by default the state's robot
+    model's geometry, names the knee bodies)."""
+    body = body_geometry(state.robot) if body is None else body
     position = state.body_position
     spine, front = chest_axes(state)
     forward = _forward_of_axes(spine, front)
@@ -229,9 +284,8 @@ def posture(state: RobotState) -> Posture:
         ankle_to_knee = knee - position[:, _BODY[f"{side}_ankle_1"]]
         thigh.append(np.einsum("ij,ij->i", hip_to_knee, forward) / _length(hip_to_knee))
         shin.append(ankle_to_knee[:, 2] / _length(ankle_to_knee))
-    supports = sum(
-        _any_contact(state, group).astype(int) for groups in (HAND_BODIES, KNEE_BODIES) for group in groups.values()
-    )
+    groups = (*HAND_BODIES.values(), *body.knee_bodies)
+    supports = sum(_any_contact(state, group).astype(int) for group in groups)
     return Posture(
         facing_up=front[:, 2].copy(),
         spine_up=spine[:, 2].copy(),
@@ -254,10 +308,10 @@ def _geometric_mean(*terms: np.ndarray) -> np.ndarray:
     return product ** (1.0 / len(terms))
 
 
-def _band(x: np.ndarray, centre: float, fraction: float, floor: float) -> np.ndarray:
-    """Within `fraction` of `centre`; `VALUE_AT_MARGIN` at `floor` (the height in the preceding pose)."""
-    lower = centre * (1 - fraction)
-    return tolerance(x, (lower, centre * (1 + fraction)), margin=lower - floor)
+def _band(x: np.ndarray, centre: float, floor: float) -> np.ndarray:
+    """Within `HANDS_KNEES_HEIGHT_TOLERANCE` of `centre`; `VALUE_AT_MARGIN` at `floor` (the preceding pose's)."""
+    lower = centre * (1 - HANDS_KNEES_HEIGHT_TOLERANCE)
+    return tolerance(x, (lower, centre * (1 + HANDS_KNEES_HEIGHT_TOLERANCE)), margin=lower - floor)
 
 
 def _faces_ground(p: Posture, margin_to: float) -> np.ndarray:
@@ -271,22 +325,22 @@ def _upright(p: Posture) -> np.ndarray:
     return tolerance(p.spine_up, (bound, 1.0), margin=bound)  # margin reaches a horizontal spine (0)
 
 
-def _feet_only(p: Posture) -> np.ndarray:
-    """Only the feet touch: 1 on the feet alone, 0.1 on hands and knees with the feet up (`FEET_ONLY_MARGIN`)."""
+def _feet_only(p: Posture, body: BodyGeometry) -> np.ndarray:
+    """Only the feet touch: 1 on the feet alone, 0.1 on hands and knees with the feet up (`feet_only_margin`)."""
     wrong = p.non_foot_contacts + np.where(p.foot_contact, 0.0, 1.0)
-    return tolerance(wrong, (0.0, 0.0), margin=FEET_ONLY_MARGIN)
+    return tolerance(wrong, (0.0, 0.0), margin=body.feet_only_margin)
 
 
 def _forward(p: Posture, speed: float) -> np.ndarray:
     return tolerance(p.forward_speed, (speed, np.inf), margin=speed)  # 0.1 standing still
 
 
-def roll_over_of(p: Posture) -> np.ndarray:
+def roll_over_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
     """Supine -> prone: the chest faces the ground (0.1 on the back, about 0.67 on the side or upright)."""
     return _faces_ground(p, margin_to=SUPINE_FACING_UP)
 
 
-def kneel_of(p: Posture) -> np.ndarray:
+def kneel_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
     """Prone -> hands and knees: facing down, pelvis and shoulders lifted to their hands-and-knees heights.
 
     Prone already faces down, so the facing term's margin is free; it reaches an upright chest (0.1 there), so that
@@ -294,13 +348,13 @@ def kneel_of(p: Posture) -> np.ndarray:
     """
     return _geometric_mean(
         _faces_ground(p, margin_to=UPRIGHT_FACING_UP),
-        _band(p.pelvis_height, HANDS_KNEES_PELVIS_HEIGHT, HANDS_KNEES_HEIGHT_TOLERANCE, PRONE_PELVIS_HEIGHT),
-        _band(p.shoulder_height, HANDS_KNEES_SHOULDER_HEIGHT, HANDS_KNEES_HEIGHT_TOLERANCE, PRONE_SHOULDER_HEIGHT),
+        _band(p.pelvis_height, body.hands_knees_pelvis_height, body.prone_pelvis_height),
+        _band(p.shoulder_height, body.hands_knees_shoulder_height, body.prone_shoulder_height),
         tolerance(p.hands_knees_contacts, (HANDS_KNEES_SUPPORTS, HANDS_KNEES_SUPPORTS), margin=HANDS_KNEES_SUPPORTS),
     )
 
 
-def crouch_of(p: Posture) -> np.ndarray:
+def crouch_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
     """Upright torso with the legs brought forward and close, on the feet (a squat).
 
     The shins must stand up (feet under the knees): without it, sitting with straight legs stretched forward
@@ -310,35 +364,35 @@ def crouch_of(p: Posture) -> np.ndarray:
         _upright(p),
         tolerance(p.thigh_forward, (THIGH_FORWARD_MIN, 1.0), margin=THIGH_FORWARD_MIN),  # 0.1 thighs vertical
         tolerance(p.shin_up, (SHIN_UP_MIN, 1.0), margin=SHIN_UP_MIN),  # 0.1 shins flat, as on hands and knees
-        tolerance(p.knee_separation, (0.0, KNEES_CLOSE_MAX), margin=HIP_WIDTH),
-        _feet_only(p),
+        tolerance(p.knee_separation, (0.0, body.knees_close_max), margin=body.hip_width),
+        _feet_only(p, body),
     )
 
 
-def crawl_of(p: Posture, kneel: np.ndarray | None = None) -> np.ndarray:
+def crawl_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, kneel: np.ndarray | None = None) -> np.ndarray:
     """Forward on arms and legs: the hands-and-knees pose, moving forward at `CRAWL_SPEED` or faster.
 
-    `kneel` may pass `kneel_of(p)` if it is already computed.
+    `kneel` may pass `kneel_of(p, body)` if it is already computed.
     """
-    return (kneel_of(p) if kneel is None else kneel) * _forward(p, CRAWL_SPEED)
+    return (kneel_of(p, body) if kneel is None else kneel) * _forward(p, CRAWL_SPEED)
 
 
-def stand_of(p: Posture) -> np.ndarray:
+def stand_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
     """Up on the feet: pelvis near its standing height, spine upright, only the feet touching."""
-    lower = STAND_HEIGHT_FRACTION * STAND_PELVIS_HEIGHT
-    height = tolerance(p.pelvis_height, (lower, np.inf), margin=lower - CROUCH_PELVIS_HEIGHT)
-    return _geometric_mean(height, _upright(p), _feet_only(p))
+    lower = STAND_HEIGHT_FRACTION * body.stand_pelvis_height
+    height = tolerance(p.pelvis_height, (lower, np.inf), margin=lower - body.crouch_pelvis_height)
+    return _geometric_mean(height, _upright(p), _feet_only(p, body))
 
 
-def walk_of(p: Posture, stand: np.ndarray | None = None) -> np.ndarray:
+def walk_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, stand: np.ndarray | None = None) -> np.ndarray:
     """Forward on two legs: standing, moving forward at `WALK_SPEED` or faster.
 
-    `stand` may pass `stand_of(p)` if it is already computed.
+    `stand` may pass `stand_of(p, body)` if it is already computed.
     """
-    return (stand_of(p) if stand is None else stand) * _forward(p, WALK_SPEED)
+    return (stand_of(p, body) if stand is None else stand) * _forward(p, WALK_SPEED)
 
 
-SKILLS_OF_POSTURE: dict[str, Callable[[Posture], np.ndarray]] = {
+SKILLS_OF_POSTURE: dict[str, Callable[[Posture, BodyGeometry], np.ndarray]] = {
     "roll_over": roll_over_of,
     "kneel": kneel_of,
     "crouch": crouch_of,
@@ -348,34 +402,39 @@ SKILLS_OF_POSTURE: dict[str, Callable[[Posture], np.ndarray]] = {
 }
 
 
+def _of_state(skill: Callable[[Posture, BodyGeometry], np.ndarray], state: RobotState) -> np.ndarray:
+    body = body_geometry(state.robot)
+    return skill(posture(state, body), body)
+
+
 def roll_over(state: RobotState) -> np.ndarray:
     """Roll from supine to prone (`roll_over_of` of the state's posture)."""
-    return roll_over_of(posture(state))
+    return _of_state(roll_over_of, state)
 
 
 def kneel(state: RobotState) -> np.ndarray:
     """From prone onto hands and knees (`kneel_of` of the state's posture)."""
-    return kneel_of(posture(state))
+    return _of_state(kneel_of, state)
 
 
 def crouch(state: RobotState) -> np.ndarray:
     """Upright torso, legs forward and close (`crouch_of` of the state's posture)."""
-    return crouch_of(posture(state))
+    return _of_state(crouch_of, state)
 
 
 def crawl(state: RobotState) -> np.ndarray:
     """Forward on hands and knees (`crawl_of` of the state's posture)."""
-    return crawl_of(posture(state))
+    return _of_state(crawl_of, state)
 
 
 def stand(state: RobotState) -> np.ndarray:
     """Up on the feet (`stand_of` of the state's posture)."""
-    return stand_of(posture(state))
+    return _of_state(stand_of, state)
 
 
 def walk(state: RobotState) -> np.ndarray:
     """Forward on two legs (`walk_of` of the state's posture)."""
-    return walk_of(posture(state))
+    return _of_state(walk_of, state)
 
 
 class _SkillRegistry(dict):
@@ -397,19 +456,21 @@ def check_skill(name: str) -> str:
     return name
 
 
-def skill_rewards_of(p: Posture) -> dict[str, np.ndarray]:
+def skill_rewards_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str, np.ndarray]:
     """All six skill rewards of a posture, in `SKILL_NAMES` order (crawl and walk reuse kneel and stand)."""
-    kneel, stand = kneel_of(p), stand_of(p)
+    kneel, stand = kneel_of(p, body), stand_of(p, body)
     return {
-        "roll_over": roll_over_of(p),
+        "roll_over": roll_over_of(p, body),
         "kneel": kneel,
-        "crouch": crouch_of(p),
-        "crawl": crawl_of(p, kneel),
+        "crouch": crouch_of(p, body),
+        "crawl": crawl_of(p, body, kneel),
         "stand": stand,
-        "walk": walk_of(p, stand),
+        "walk": walk_of(p, body, stand),
     }
 
 
 def skill_rewards(state: RobotState) -> dict[str, np.ndarray]:
-    """All six skill rewards (N,) of a state, in `SKILL_NAMES` order (the posture is measured once)."""
-    return skill_rewards_of(posture(state))
+    """All six skill rewards (N,) of a state, in `SKILL_NAMES` order, for its robot model's geometry (the posture is
+    measured once)."""
+    body = body_geometry(state.robot)
+    return skill_rewards_of(posture(state, body), body)

@@ -1,9 +1,9 @@
-"""Canonical poses of the real model in PyBullet, built by setting the base and joint angles.
+"""Canonical poses of each real model in PyBullet, built by setting the base and joint angles.
 
-The base orientation PyBullet uses is the root's inertial frame, which this model rotates away from the URDF
-root_link frame; poses are written in the URDF frame (iCub convention: +x backward, +y to the robot's right, +z up)
-and converted with the root's local inertial orientation. Lying poses are settled for 1 s with zero torque, so
-they rest as the robot really lies; the others are placed kinematically with their supports touching the ground.
+Poses are written in the state's root frame (+x to the robot's left, +y up the spine, +z out of the front; the
+same for every model) and converted to PyBullet's base frame with the simulation's `body_frames[0]`. Joint angles
+differ where the models' limits differ (`POSE_ANGLES`). Lying poses are settled for 1 s with zero torque, so they
+rest as the robot really lies; the others are placed kinematically with their supports touching the ground.
 """
 
 from __future__ import annotations
@@ -13,15 +13,32 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 import pytest
+from scipy.spatial.transform import Rotation
 
 from repro.envs.joints import JOINT_NAMES
-from repro.envs.simulation import Simulation
-from repro.envs.state import BODY_NAMES, RobotState
+from repro.envs.simulation import Simulation, SimulationConfig
+from repro.envs.state import BODY_NAMES, RobotState, conjugate, multiply
 
 PENETRATION = 0.001  # m; a placed pose sinks this far into the ground so its supports register contact
 SETTLE_STEPS = 60  # control steps (1 s) a lying pose rests with zero torque
-CROUCH_ANGLES = {"hip_pitch": 1.8, "knee": -2.1}  # rad; the ankle makes the feet flat: ankle = hip + knee
 MOVING_SPEED_FACTOR = 1.5  # canonical moving poses go 1.5x the skill's target speed
+
+# Joint angles (rad) of the poses whose knees or ankles differ between the models. V2_7's knee bends to 2.16 rad;
+# V3's to 1.22 (URDF limits), so V3 cannot squat deep or put its shins flat under vertical thighs: its crouch is a
+# parallel squat (thighs level, knees at the limit, feet flat, so the shins lean back), and kneeling its thighs lean
+# back until the shins are flat.
+POSE_ANGLES = {
+    "icub-v2_7": {
+        "crouch": {"hip_pitch": 1.8, "knee": -2.1, "ankle_pitch": -0.3},  # feet flat: ankle = hip + knee
+        "hands_and_knees": {"knee": -2.0, "ankle_pitch": 0.6, "thigh_back": 0.0},
+        "kneeling_upright": {"knee": -np.pi / 2, "ankle_pitch": 0.6},
+    },
+    "icub-v3": {
+        "crouch": {"hip_pitch": np.pi / 2, "knee": -1.22, "ankle_pitch": np.pi / 2 - 1.22},  # thighs level
+        "hands_and_knees": {"knee": -1.22, "ankle_pitch": 0.78, "thigh_back": 0.45},  # shins flat, toes up
+        "kneeling_upright": {"hip_pitch": -0.6, "knee": -1.22, "ankle_pitch": 0.78},  # thighs back: knees down
+    },
+}
 
 
 def _quat(euler) -> tuple:
@@ -33,10 +50,16 @@ def _compose(a, b) -> tuple:
     return p.multiplyTransforms([0, 0, 0], a, [0, 0, 0], b)[1]
 
 
-FACING_X = _quat((0, 0, np.pi))  # URDF root frame yawed so the robot's front (-x_root) faces world +x
-SUPINE_FRAME = _compose(_quat((0, -np.pi / 2, 0)), FACING_X)  # back (+x_root) down, head toward -x
-PRONE_FRAME = _compose(_quat((0, np.pi / 2, 0)), FACING_X)  # back up, head toward +x
-SIDE_FRAME = _compose(_quat((np.pi / 2, 0, 0)), FACING_X)  # facing +x, rolled onto its side
+def _frame(left, up, front) -> tuple:
+    """The root frame whose left, up (spine) and front axes point along the given world directions."""
+    return tuple(Rotation.from_matrix(np.column_stack([left, up, front])).as_quat())
+
+
+X, Y, Z = np.eye(3)
+FACING_X = _frame(Y, Z, X)  # standing, facing world +x, the robot's left on world +y
+SUPINE_FRAME = _frame(Y, -X, Z)  # on the back, head toward -x
+PRONE_FRAME = _frame(Y, X, -Z)  # face down, head toward +x
+SIDE_FRAME = _frame(Z, -Y, X)  # facing +x, lying on its right side
 
 
 @dataclass
@@ -56,12 +79,12 @@ class Poser:
 
     def __init__(self, sim: Simulation):
         self.sim = sim
-        self.inertial = p.getDynamicsInfo(sim.robot, -1, physicsClientId=sim.client)[4]
+        self.angles_of = POSE_ANGLES[sim.model.name]
         self.joint = {name: i for i, name in enumerate(JOINT_NAMES)}
 
-    def base_orientation(self, urdf_frame) -> tuple:
-        """PyBullet base orientation that puts the URDF root_link frame at `urdf_frame`."""
-        return _compose(urdf_frame, self.inertial)
+    def base_orientation(self, root_frame) -> tuple:
+        """PyBullet base orientation that puts the state's root frame at `root_frame`."""
+        return tuple(multiply(np.array(root_frame), conjugate(self.sim.body_frames[0])))
 
     def angles(self, **both_sides) -> np.ndarray:
         """Joint angles: zero (clipped into limits) except `name=value` for l_/r_ name (or torso_/neck_ name)."""
@@ -110,11 +133,17 @@ class Poser:
         return Pose(name, position, np.array(orientation), q, np.asarray(base_velocity, float), self.sim.state())
 
     def hands_and_knees(self, base_velocity=(0.0, 0.0, 0.0)) -> Pose:
-        """Thighs vertical, shins back, straight arms down; the back tilted until hands and knees both touch."""
+        """Thighs vertical (V3: leaning back), shins back, straight arms down; the back tilted until hands and
+        knees both touch."""
+
+        legs = self.angles_of["hands_and_knees"]
 
         def frame_and_angles(tilt):
             frame = _compose(_quat((0, -tilt, 0)), PRONE_FRAME)  # raise the head end by `tilt`
-            q = self.angles(hip_pitch=np.pi / 2 - tilt, knee=-2.0, ankle_pitch=0.6, shoulder_pitch=-np.pi / 2 + tilt)
+            hip = np.pi / 2 - tilt - legs["thigh_back"]
+            q = self.angles(
+                hip_pitch=hip, knee=legs["knee"], ankle_pitch=legs["ankle_pitch"], shoulder_pitch=-np.pi / 2 + tilt
+            )
             return frame, q
 
         def gap(tilt):
@@ -134,16 +163,15 @@ class Poser:
         return self.place("walking" if np.any(base_velocity) else "standing", FACING_X, self.angles(), base_velocity)
 
     def crouch(self) -> Pose:
-        hip, knee = CROUCH_ANGLES["hip_pitch"], CROUCH_ANGLES["knee"]
-        return self.place("crouch", FACING_X, self.angles(hip_pitch=hip, knee=knee, ankle_pitch=hip + knee))
+        return self.place("crouch", FACING_X, self.angles(**self.angles_of["crouch"]))
 
     def sitting(self) -> Pose:
         """On the thighs with straight legs stretched forward, torso upright, arms forward."""
         return self.place("sitting", FACING_X, self.angles(hip_pitch=np.pi / 2, shoulder_pitch=-1.5))
 
     def kneeling_upright(self) -> Pose:
-        """On the knees, thighs and torso vertical, shins flat behind."""
-        return self.place("kneeling_upright", FACING_X, self.angles(knee=-np.pi / 2, ankle_pitch=0.6))
+        """On the knees, thighs and torso vertical, shins behind (flat on V2_7)."""
+        return self.place("kneeling_upright", FACING_X, self.angles(**self.angles_of["kneeling_upright"]))
 
     def on_the_side(self) -> Pose:
         """Lying on its right side, placed (it would roll onto its back if let go)."""
@@ -203,9 +231,10 @@ def random_state():
     return make_random_state
 
 
-@pytest.fixture(scope="module")
-def sim():
-    simulation = Simulation()
+@pytest.fixture(scope="module", params=list(POSE_ANGLES))
+def sim(request):
+    """A simulation of each robot model (the pose tests run once per model)."""
+    simulation = Simulation(SimulationConfig(robot=request.param))
     yield simulation
     simulation.close()
 

@@ -1,5 +1,5 @@
-"""Skill rewards on canonical poses of the real model in PyBullet: each is high in its own pose, clearly lower in
-the poses before it, has a gradient from them; the model constants in skills.py are re-measured."""
+"""Skill rewards on canonical poses of each real model in PyBullet: each is high in its own pose, clearly lower in
+the poses before it, has a gradient from them; each model's body geometry in skills.py is re-measured."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from repro.envs.joints import JOINT_NAMES
 from repro.envs.state import BODY_NAMES, RobotState, body_axis
 from repro.rewards import skills as S
 from repro.rewards.skills import Posture
@@ -45,6 +44,11 @@ NOT_FLAT = 0.01  # a skill's reward in a parent's pose is above this (there is s
 
 
 @pytest.fixture(scope="module")
+def geometry(sim):
+    return S.body_geometry(sim.model.name)
+
+
+@pytest.fixture(scope="module")
 def rewards(poses):
     return {name: S.skill_rewards(pose.state) for name, pose in poses.items()}
 
@@ -57,9 +61,14 @@ def test_canonical_poses_touch_as_intended(poses):
     }
     assert touching["standing"] == touching["walking"] == {"l_ankle_2", "r_ankle_2"}
     assert touching["crouch"] == {"l_ankle_2", "r_ankle_2"}
-    assert touching["hands_and_knees"] == {"l_hand", "r_hand", "l_lower_leg", "r_lower_leg"}
-    assert {"chest", "root_link"} <= touching["supine"]
-    assert {"chest", "head", "l_upper_leg", "r_upper_leg"} <= touching["prone"]
+    robot = poses["standing"].state.robot
+    knees = set(sum(S.body_geometry(robot).knee_bodies, ()))  # V3's knee cap is part of its thigh link
+    assert touching["hands_and_knees"] == {"l_hand", "r_hand"} | knees
+    # V3's hip links, not its root, reach the ground lying down
+    pelvis = {"icub-v2_7": {"root_link"}, "icub-v3": {"l_hip_2", "r_hip_2"}}[robot]
+    prone = {"icub-v2_7": {"l_upper_leg", "r_upper_leg"}, "icub-v3": pelvis}[robot]
+    assert {"chest"} | pelvis <= touching["supine"]
+    assert {"chest", "head"} | prone <= touching["prone"]
 
 
 def test_chest_frame_and_forward_direction(poses):
@@ -76,22 +85,29 @@ def test_chest_frame_and_forward_direction(poses):
     assert S.posture(poses["walking"].state).forward_speed[0] == pytest.approx(1.5 * S.WALK_SPEED)
 
 
-def test_model_constants_are_measured(poses):
-    """The heights and widths in skills.py match the canonical poses measured on the model (within 5 mm)."""
+def test_model_constants_are_measured(poses, geometry):
+    """Each model's heights and widths in skills.py match its canonical poses measured on the model (within 5 mm)."""
     measured = {name: S.posture(pose.state) for name, pose in poses.items()}
     checks = {
-        "STAND_PELVIS_HEIGHT": measured["standing"].pelvis_height,
-        "CROUCH_PELVIS_HEIGHT": measured["crouch"].pelvis_height,
-        "HANDS_KNEES_PELVIS_HEIGHT": measured["hands_and_knees"].pelvis_height,
-        "HANDS_KNEES_SHOULDER_HEIGHT": measured["hands_and_knees"].shoulder_height,
-        "PRONE_PELVIS_HEIGHT": measured["prone"].pelvis_height,
-        "PRONE_SHOULDER_HEIGHT": measured["prone"].shoulder_height,
-        "HIP_WIDTH": measured["standing"].knee_separation,
+        "stand_pelvis_height": measured["standing"].pelvis_height,
+        "crouch_pelvis_height": measured["crouch"].pelvis_height,
+        "hands_knees_pelvis_height": measured["hands_and_knees"].pelvis_height,
+        "hands_knees_shoulder_height": measured["hands_and_knees"].shoulder_height,
+        "prone_pelvis_height": measured["prone"].pelvis_height,
+        "prone_shoulder_height": measured["prone"].shoulder_height,
+        "hip_width": measured["standing"].knee_separation,
     }
     for constant, value in checks.items():
-        assert getattr(S, constant) == pytest.approx(value[0], abs=0.005), constant
-    crouch = poses["crouch"].joint_position  # the pose CROUCH_PELVIS_HEIGHT documents
-    assert crouch[JOINT_NAMES.index("l_hip_pitch")] == 1.8 and crouch[JOINT_NAMES.index("l_knee")] == -2.1
+        assert getattr(geometry, constant) == pytest.approx(value[0], abs=0.005), constant
+
+
+def test_states_name_their_model_and_get_its_geometry(poses, sim):
+    """The simulation's states carry the robot model's name, and the skills read that model's geometry."""
+    state = poses["standing"].state
+    assert state.robot == sim.model.name
+    height = state.base_position[0, 2]  # the standing pelvis passes stand only against its own model's height
+    assert S.stand_of(S.posture(state), S.body_geometry(state.robot))[0] == S.skill_rewards(state)["stand"][0]
+    assert height >= S.STAND_HEIGHT_FRACTION * S.body_geometry(state.robot).stand_pelvis_height
 
 
 @pytest.mark.parametrize("skill", S.SKILL_NAMES)
@@ -132,12 +148,13 @@ def _blend(a: Posture, b: Posture, t: float) -> Posture:
 
 
 @pytest.mark.parametrize("skill", S.SKILL_NAMES)
-def test_gradient_from_parent_poses(skill, poses):
+def test_gradient_from_parent_poses(skill, poses, geometry):
     """From each pose that unlocks a skill, its reward is not flat: above 0.01 and rising toward the skill's pose."""
     target = S.posture(poses[OWN_POSE[skill]].state)
     for parent in PARENT_POSES[skill]:
         start = S.posture(poses[parent].state)
-        path = np.array([S.SKILLS_OF_POSTURE[skill](_blend(start, target, t))[0] for t in np.linspace(0, 1, 11)])
+        path = [S.SKILLS_OF_POSTURE[skill](_blend(start, target, t), geometry)[0] for t in np.linspace(0, 1, 11)]
+        path = np.array(path)
         assert path[0] > NOT_FLAT, parent
         assert path[1] > path[0], parent
         assert np.all(np.diff(path) >= -1e-12), (parent, path)

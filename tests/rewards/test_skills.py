@@ -12,6 +12,7 @@ from repro.rewards import skills as S
 from repro.rewards.skills import Posture, tolerance
 
 V = S.VALUE_AT_MARGIN
+G = S.BODY_GEOMETRY["icub-v2_7"]  # the tables below are written for V2_7's geometry (the functions' default)
 C45 = np.cos(np.pi / 4)
 C30 = np.cos(np.pi / 6)
 
@@ -84,11 +85,11 @@ def test_tolerance_rejects_bad_arguments(kwargs, message):
 HANDS_KNEES = Posture.of(
     facing_up=-0.85,
     spine_up=0.5,
-    pelvis_height=S.HANDS_KNEES_PELVIS_HEIGHT,
-    shoulder_height=S.HANDS_KNEES_SHOULDER_HEIGHT,
+    pelvis_height=G.hands_knees_pelvis_height,
+    shoulder_height=G.hands_knees_shoulder_height,
     thigh_forward=0.0,
     shin_up=0.0,
-    knee_separation=S.HIP_WIDTH,
+    knee_separation=G.hip_width,
     forward_speed=0.0,
     hands_knees_contacts=4,
     foot_contact=False,
@@ -97,22 +98,22 @@ HANDS_KNEES = Posture.of(
 CROUCH = Posture.of(
     facing_up=0.0,
     spine_up=1.0,
-    pelvis_height=S.CROUCH_PELVIS_HEIGHT,
+    pelvis_height=G.crouch_pelvis_height,
     shoulder_height=0.5,
     thigh_forward=0.96,
     shin_up=0.95,
-    knee_separation=S.HIP_WIDTH,
+    knee_separation=G.hip_width,
     forward_speed=0.0,
     hands_knees_contacts=0,
     foot_contact=True,
     non_foot_contacts=0,
 )
 STANDING = replace(
-    CROUCH, pelvis_height=np.array([S.STAND_PELVIS_HEIGHT]), thigh_forward=np.array([0.0]), shin_up=np.array([1.0])
+    CROUCH, pelvis_height=np.array([G.stand_pelvis_height]), thigh_forward=np.array([0.0]), shin_up=np.array([1.0])
 )
-HK_LOW = S.HANDS_KNEES_PELVIS_HEIGHT * (1 - S.HANDS_KNEES_HEIGHT_TOLERANCE)
-HK_HIGH = S.HANDS_KNEES_PELVIS_HEIGHT * (1 + S.HANDS_KNEES_HEIGHT_TOLERANCE)
-STAND_LOW = S.STAND_HEIGHT_FRACTION * S.STAND_PELVIS_HEIGHT
+HK_LOW = G.hands_knees_pelvis_height * (1 - S.HANDS_KNEES_HEIGHT_TOLERANCE)
+HK_HIGH = G.hands_knees_pelvis_height * (1 + S.HANDS_KNEES_HEIGHT_TOLERANCE)
+STAND_LOW = S.STAND_HEIGHT_FRACTION * G.stand_pelvis_height
 
 # skill, base posture, changed fields, expected value (worked out by hand from the definitions in skills.py)
 SKILL_TABLE = [
@@ -123,11 +124,11 @@ SKILL_TABLE = [
     ("kneel", HANDS_KNEES, {}, 1.0),
     ("kneel", HANDS_KNEES, {"pelvis_height": HK_LOW}, 1.0),
     ("kneel", HANDS_KNEES, {"pelvis_height": HK_HIGH}, 1.0),
-    ("kneel", HANDS_KNEES, {"pelvis_height": S.PRONE_PELVIS_HEIGHT}, V**0.25),
+    ("kneel", HANDS_KNEES, {"pelvis_height": G.prone_pelvis_height}, V**0.25),
     (
         "kneel",
         HANDS_KNEES,
-        {"pelvis_height": S.PRONE_PELVIS_HEIGHT, "shoulder_height": S.PRONE_SHOULDER_HEIGHT},
+        {"pelvis_height": G.prone_pelvis_height, "shoulder_height": G.prone_shoulder_height},
         V**0.5,
     ),
     ("kneel", HANDS_KNEES, {"hands_knees_contacts": 0}, V**0.25),
@@ -148,21 +149,21 @@ SKILL_TABLE = [
     ("crouch", CROUCH, {"shin_up": S.SHIN_UP_MIN}, 1.0),
     ("crouch", CROUCH, {"shin_up": 0.0}, V**0.2),  # shins flat: sitting with the legs stretched out
     ("crouch", CROUCH, {"shin_up": 0.0, "thigh_forward": 0.0, "spine_up": 0.0}, V**0.6),
-    ("crouch", CROUCH, {"knee_separation": S.KNEES_CLOSE_MAX}, 1.0),
-    ("crouch", CROUCH, {"knee_separation": S.KNEES_CLOSE_MAX + S.HIP_WIDTH}, V**0.2),
+    ("crouch", CROUCH, {"knee_separation": G.knees_close_max}, 1.0),
+    ("crouch", CROUCH, {"knee_separation": G.knees_close_max + G.hip_width}, V**0.2),
     ("crouch", CROUCH, {"non_foot_contacts": 4, "foot_contact": False}, V**0.2),  # on hands and knees
     ("crouch", CROUCH, {"non_foot_contacts": 0, "foot_contact": False}, V ** (0.2**2 / 5)),  # airborne
     ("stand", STANDING, {}, 1.0),
     ("stand", STANDING, {"pelvis_height": STAND_LOW}, 1.0),
     ("stand", STANDING, {"pelvis_height": 1.0}, 1.0),
-    ("stand", STANDING, {"pelvis_height": S.CROUCH_PELVIS_HEIGHT}, V ** (1 / 3)),
+    ("stand", STANDING, {"pelvis_height": G.crouch_pelvis_height}, V ** (1 / 3)),
     ("stand", STANDING, {"spine_up": 0.0}, V ** (1 / 3)),
     ("stand", STANDING, {"non_foot_contacts": 5}, V ** (1 / 3)),
     ("stand", STANDING, {"non_foot_contacts": 1}, V ** (0.2**2 / 3)),
     ("walk", STANDING, {}, V),  # standing still
     ("walk", STANDING, {"forward_speed": S.WALK_SPEED}, 1.0),
     ("walk", STANDING, {"forward_speed": S.WALK_SPEED / 2}, V**0.25),
-    ("walk", STANDING, {"forward_speed": S.WALK_SPEED, "pelvis_height": S.CROUCH_PELVIS_HEIGHT}, V ** (1 / 3)),
+    ("walk", STANDING, {"forward_speed": S.WALK_SPEED, "pelvis_height": G.crouch_pelvis_height}, V ** (1 / 3)),
 ]
 
 
@@ -243,3 +244,16 @@ def test_posture_of_requires_every_field():
     """Posture.of refuses a posture with missing fields, naming them."""
     with pytest.raises(ValueError, match=r"missing posture fields: \['spine_up'\]"):
         Posture.of(**{f.name: 0.0 for f in fields(Posture) if f.name != "spine_up"})
+
+
+def test_geometry_is_the_robot_models():
+    """Stand's height term follows the model: a pelvis at 0.53 m is fully up for V2_7 (standing 0.585 m) but not
+    for the taller V3 (0.656 m), and V3's crouch height is stand's margin under V3's geometry only; unknown models
+    raise with the valid ones."""
+    v2, v3 = S.body_geometry("icub-v2_7"), S.body_geometry("icub-v3")
+    high = replace(STANDING, pelvis_height=np.array([0.53]))
+    assert S.stand_of(high, v2)[0] == 1.0 > S.stand_of(high, v3)[0]
+    low = replace(STANDING, pelvis_height=np.array([v3.crouch_pelvis_height]))
+    assert S.stand_of(low, v3)[0] == pytest.approx(V ** (1 / 3)) < S.stand_of(low, v2)[0]
+    with pytest.raises(KeyError, match="no body geometry for robot 'icub-v9'; valid: icub-v2_7, icub-v3"):
+        S.body_geometry("icub-v9")
