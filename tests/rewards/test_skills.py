@@ -254,6 +254,7 @@ def test_geometry_is_the_robot_models():
     high = replace(STANDING, pelvis_height=np.array([0.53]))
     assert S.stand_of(high, v2)[0] == 1.0 > S.stand_of(high, v3)[0]
     low = replace(STANDING, pelvis_height=np.array([v3.crouch_pelvis_height]))
-    assert S.stand_of(low, v3)[0] == pytest.approx(V ** (1 / 3)) < S.stand_of(low, v2)[0]
+    assert S.stand_of(low, v3)[0] == pytest.approx(V ** (1 / 3))
+    assert S.stand_of(low, v2)[0] > S.stand_of(low, v3)[0] + 0.1
     with pytest.raises(KeyError, match="no body geometry for robot 'icub-v9'; valid: icub-v2_7, icub-v3"):
         S.body_geometry("icub-v9")
