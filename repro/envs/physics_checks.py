@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
-from repro.envs.joints import JOINT_NAMES, NO_LOAD_SPEED
+from repro.envs.joints import JOINT_NAMES
+from repro.envs.robots import DEFAULT_ROBOT, ROBOTS
 from repro.envs.simulation import SimulationConfig
 from repro.envs.state import body_axis
 
@@ -91,6 +92,7 @@ def random_torques(simulation: SimulationConfig, episodes: int = 50, steps: int 
     env = _env(simulation, clamp=False, steps=steps + 1)
     rng = np.random.default_rng(seed)
     blowups, speeds, overshoot = 0, [], 0.0
+    no_load = env.sim.model.no_load_speed
     for episode in range(episodes):
         env.reset(seed=seed + episode)
         lower, upper = env.sim.lower, env.sim.upper
@@ -102,7 +104,7 @@ def random_torques(simulation: SimulationConfig, episodes: int = 50, steps: int 
                 blowups += 1
                 break
             q = state.joint_position[0]
-            speeds.append(np.abs(state.joint_velocity[0]) / NO_LOAD_SPEED)
+            speeds.append(np.abs(state.joint_velocity[0]) / no_load)
             overshoot = max(overshoot, float(np.max(np.maximum(q - upper, lower - q))))
     env.close()
     speeds = np.concatenate(speeds)
@@ -136,7 +138,7 @@ def speeds_reached(simulation: SimulationConfig) -> np.ndarray:
             if position[j] > sim.upper[j] - 0.05:
                 break
     env.close()
-    return reached / NO_LOAD_SPEED
+    return reached / sim.model.no_load_speed
 
 
 # Scripted motions: (seconds from the start, {joint: target angle rad}); unnamed joints hold 0 (clipped into
@@ -292,9 +294,15 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=50, help="random-torque episodes of 600 steps")
     parser.add_argument("--seeds", type=int, default=16, help="start poses per scripted motion")
     parser.add_argument("--json", help="write the reports here")
+    parser.add_argument(
+        "--robot", choices=list(ROBOTS), default=DEFAULT_ROBOT, help="robot model (not V2_7: default setting only)"
+    )
     args = parser.parse_args(argv)
     reports = {}
-    for label, simulation in CANDIDATES.items():
+    candidates = CANDIDATES
+    if args.robot != DEFAULT_ROBOT:
+        candidates = {f"{args.robot}, default setting": SimulationConfig(robot=args.robot)}
+    for label, simulation in candidates.items():
         reports[label] = report(simulation, args.episodes, args.seeds)
         print(label, json.dumps(reports[label]), flush=True)
     if args.json:
