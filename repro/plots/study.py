@@ -1,0 +1,148 @@
+"""The learning study (issue 13): variants of one base preset side by side, each against its untrained floor.
+
+A variant is the base preset renamed by `repro run --set` or `--robot` (`cpu-episodes2-sigma_init-1.0` is a
+variant of `cpu-episodes2`). Its floor is the `untrained` run of the same preset when there is one, else the base
+preset's: a setting that changes neither the initial policy nor how its actions are sampled (the learning rate, its
+schedule) leaves the untrained run as it is, so such variants share the base floor; the table says which floor
+each row uses. Robots of every seed are pooled, as everywhere in the figures.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+from matplotlib.figure import Figure
+
+from repro.plots import SKILL_LABELS, stats
+from repro.results import Results, ResultsError
+
+TRAINED = "full"
+UNTRAINED = "untrained"
+STUDY_SKILLS = ("roll_over", "kneel")  # the early skills a short run can show
+STUDY_FILE = "study_{base}.png"
+STUDY_TABLE_FILE = "study_{base}.md"
+BAND_ALPHA = 0.15
+FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.0}
+
+
+def study_variants(results: Results, base: str) -> list[str]:
+    """The presets `full` was trained at that are `base` or one of its variants, the base first."""
+    presets = [p for p in results.presets(TRAINED) if p == base or p.startswith(f"{base}-")]
+    if not presets:
+        raise ResultsError(f"{results.root}: no {TRAINED!r} runs at preset {base!r} or a variant of it")
+    return sorted(presets, key=lambda p: (p != base, p))
+
+
+def floor_preset(results: Results, preset: str, base: str) -> str | None:
+    """The preset whose untrained run is `preset`'s floor (module doc), or None if neither has one."""
+    have = set(results.presets(UNTRAINED))
+    return preset if preset in have else base if base in have else None
+
+
+def _median_best(results: Results, experiment: str, preset: str) -> pd.DataFrame:
+    """Per (episode, skill): quartiles of the robots' best raw reward and the fraction passing, seeds pooled."""
+    rows = results.select(experiment=experiment, preset=preset).episodes
+    out = stats.episode_quartiles(rows)[["episode", "skill", "q1", "median", "q3", "robots"]]
+    passing = rows.groupby(["episode", "skill"])["passed"].mean().rename("passing").reset_index()
+    return out.merge(passing, on=["episode", "skill"])
+
+
+def _seeds(results: Results, experiment: str, preset: str) -> list[int]:
+    return sorted(k.seed for k in results.select(experiment=experiment, preset=preset).runs)
+
+
+def study_rows(results: Results, base: str) -> pd.DataFrame:
+    """One row per (variant, episode, skill): the trained quartiles and pass fraction beside the floor's median and
+    pass fraction (the floor's own episode where it has it, else its last), with the seeds behind each."""
+    frames = []
+    for preset in study_variants(results, base):
+        trained = _median_best(results, TRAINED, preset)
+        trained.insert(0, "variant", preset)
+        trained["seeds"] = ",".join(map(str, _seeds(results, TRAINED, preset)))
+        floor = floor_preset(results, preset, base)
+        trained["floor_preset"] = floor
+        trained["floor_median"] = trained["floor_passing"] = float("nan")
+        trained["floor_seeds"] = ""
+        if floor is not None:
+            untrained = _median_best(results, UNTRAINED, floor).set_index(["skill", "episode"]).sort_index()
+            for i, row in trained.iterrows():
+                if row["skill"] not in untrained.index.get_level_values(0):
+                    continue
+                levels = untrained.loc[row["skill"]]
+                level = levels.loc[row["episode"]] if row["episode"] in levels.index else levels.iloc[-1]
+                trained.loc[i, ["floor_median", "floor_passing"]] = level["median"], level["passing"]
+            trained["floor_seeds"] = ",".join(map(str, _seeds(results, UNTRAINED, floor)))
+        frames.append(trained)
+    return pd.concat(frames, ignore_index=True)
+
+
+def _diagnostics(results: Results, preset: str) -> tuple[float, float]:
+    """(median first-update KL across seeds, median action std at the last update across seeds)."""
+    rows = results.select(experiment=TRAINED, preset=preset).diagnostics
+    if rows.empty:
+        return float("nan"), float("nan")
+    ordered = rows.sort_values("update")
+    first = ordered.groupby("seed").head(1)["kl"].median()
+    last = ordered.groupby("seed").tail(1)["action_std"].median()
+    return float(first), float(last)
+
+
+def study_figure(results: Results, base: str) -> Figure:
+    """One panel per early skill: each variant's median best reward per episode (quartile band), its floor dashed."""
+    rows = study_rows(results, base)
+    variants = list(dict.fromkeys(rows["variant"]))
+    fig = Figure(figsize=(5.5 * len(STUDY_SKILLS), 4.2), layout="constrained")
+    axes = fig.subplots(1, len(STUDY_SKILLS), squeeze=False)[0]
+    colours = {v: f"C{i % 10}" for i, v in enumerate(variants)}
+    for ax, skill in zip(axes, STUDY_SKILLS, strict=True):
+        for variant in variants:
+            part = rows.loc[(rows["variant"] == variant) & (rows["skill"] == skill)].sort_values("episode")
+            if part.empty:
+                continue
+            x = part["episode"] + 1  # episodes counted from 1, as the paper counts
+            seeds = part["seeds"].iloc[0]
+            label = f"{variant.removeprefix(base).lstrip('-') or 'base'} (seeds {seeds})"
+            ax.fill_between(x, part["q1"], part["q3"], color=colours[variant], alpha=BAND_ALPHA, linewidth=0)
+            ax.plot(x, part["median"], color=colours[variant], marker="o", label=label, gid=f"study:{variant}")
+            if part["floor_median"].notna().any():
+                ax.plot(x, part["floor_median"], color=colours[variant], gid=f"floor:{variant}", **FLOOR_STYLE)
+        ax.set_title(f"{SKILL_LABELS[skill]}: median robot's best reward", fontsize=10)
+        ax.set_xlabel("episode")
+        ax.set_ylim(0.0, 1.02)
+        ax.xaxis.get_major_locator().set_params(integer=True)
+    axes[0].set_ylabel("best reward in the episode (band: quartiles)")
+    axes[-1].legend(fontsize=8, title="variant (dashed: its untrained floor)", title_fontsize=8)
+    fig.suptitle(f"Learning study: variants of preset {base}, full vs the untrained floor; robots of all seeds pooled",
+                 fontsize=11)  # fmt: skip
+    return fig
+
+
+def study_markdown(results: Results, base: str) -> str:
+    """The study table: per variant and episode, the early skills' median best reward and pass fraction beside the
+    floor, with the first update's KL and the final action std."""
+    rows = study_rows(results, base)
+    lines = [
+        f"# Learning study: variants of preset `{base}`",
+        "",
+        "Each cell: `full`'s median robot's best reward in the episode (the share of robots passing) / the untrained "
+        "floor's. Robots of every seed pooled. KL: the first update's (median over seeds); std: the action standard "
+        "deviation at the last update.",
+        "",
+        "| variant | seeds (floor: preset, seeds) | episode | "
+        + " | ".join(f"{SKILL_LABELS[s]}: full / floor" for s in STUDY_SKILLS)
+        + " | first KL | final std |",
+        "|---|---|---:|" + "---:|" * len(STUDY_SKILLS) + "---:|---:|",
+    ]
+    for variant, part in rows.groupby("variant", sort=False):
+        kl, std = _diagnostics(results, variant)
+        floor = part["floor_preset"].iloc[0]
+        who = f"{part['seeds'].iloc[0]} ({floor}, {part['floor_seeds'].iloc[0]})" if floor else part["seeds"].iloc[0]
+        for episode, at in part.groupby("episode"):
+            cells = []
+            for skill in STUDY_SKILLS:
+                r = at.loc[at["skill"] == skill].iloc[0]
+                floor_cell = (
+                    "-" if pd.isna(r["floor_median"]) else f"{r['floor_median']:.2f} ({r['floor_passing']:.0%})"
+                )
+                cells.append(f"{r['median']:.2f} ({r['passing']:.0%}) / {floor_cell}")
+            lines.append(f"| {variant} | {who} | {episode + 1} | " + " | ".join(cells) + f" | {kl:.2f} | {std:.2f} |")
+    return "\n".join(lines) + "\n"

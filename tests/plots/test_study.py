@@ -1,0 +1,64 @@
+"""The learning-study figure and table: variants of a base preset, each beside the right untrained floor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from results_fixture import fake_run
+
+from repro.plots import study
+from repro.results import ResultsError, RunWriter, load_results
+
+BASE = "cpu-episodes2"
+VARIANTS = {BASE: 0.3, f"{BASE}-sigma_init-1.0": 0.6, f"{BASE}-learning_rate0.001": 0.4}
+EPISODES = 3
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    rng = np.random.default_rng(5)
+    for preset in VARIANTS:
+        for seed in (0, 1):
+            fake_run(RunWriter(root, "full", preset, seed), rng, EPISODES, robots=4, epochs=3)
+    # floors: the base's, and the sigma variant's own (it changes the initial policy's sampling); not the lr one
+    for preset in (BASE, f"{BASE}-sigma_init-1.0"):
+        fake_run(RunWriter(root, "untrained", preset, 0), rng, EPISODES, robots=4, epochs=3)
+    fake_run(RunWriter(root, "full", "cpu-episodes4", 0), rng, EPISODES, robots=4, epochs=3)  # not a variant
+    return load_results(root)
+
+
+def test_variants_and_their_floors(results):
+    """The base comes first, then its variants; a variant without its own untrained run uses the base's floor;
+    a preset that only shares the prefix's letters is not a variant."""
+    assert study.study_variants(results, BASE) == [BASE, f"{BASE}-learning_rate0.001", f"{BASE}-sigma_init-1.0"]
+    assert study.floor_preset(results, f"{BASE}-sigma_init-1.0", BASE) == f"{BASE}-sigma_init-1.0"
+    assert study.floor_preset(results, f"{BASE}-learning_rate0.001", BASE) == BASE
+    with pytest.raises(ResultsError, match="no 'full' runs at preset 'cpu-nothing'"):
+        study.study_variants(results, "cpu-nothing")
+
+
+def test_rows_pool_seeds_and_match_the_episode_rows(results):
+    """Each row's median is the median over both seeds' robots, and its floor is the floor run's same episode."""
+    rows = study.study_rows(results, BASE)
+    assert set(rows["variant"]) == set(VARIANTS) and set(rows["seeds"]) == {"0,1"}
+    episodes = results.episodes
+    pick = rows.loc[(rows["variant"] == BASE) & (rows["skill"] == "kneel") & (rows["episode"] == 1)].iloc[0]
+    trained = episodes.query("experiment == 'full' and preset == @BASE and skill == 'kneel' and episode == 1")
+    floor = episodes.query("experiment == 'untrained' and preset == @BASE and skill == 'kneel' and episode == 1")
+    assert pick["robots"] == 8 and pick["median"] == pytest.approx(trained["max_reward"].median())
+    assert pick["passing"] == pytest.approx(trained["passed"].mean())
+    assert pick["floor_median"] == pytest.approx(floor["max_reward"].median())
+
+
+def test_figure_and_table_draw_every_variant(results):
+    """The figure has a curve and a floor per variant on each skill's panel; the table a row per variant and
+    episode, naming the floor it used."""
+    fig = study.study_figure(results, BASE)
+    for ax in fig.axes:
+        gids = {line.get_gid() for line in ax.get_lines()}
+        assert {f"study:{v}" for v in VARIANTS} | {f"floor:{v}" for v in VARIANTS} <= gids
+    table = study.study_markdown(results, BASE)
+    rows = [line for line in table.splitlines() if line.startswith(f"| {BASE}")]
+    assert len(rows) == len(VARIANTS) * EPISODES
+    assert f"| {BASE}-learning_rate0.001 | 0,1 ({BASE}, 0) | 1 |" in table
