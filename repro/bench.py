@@ -278,16 +278,16 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     """The learner's share of wall time in a short rl_games training at the `cpu` preset (paper network)."""
     from rl_games.torch_runner import Runner
 
-    import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
+    from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
     from repro.experiments.registry import EXPERIMENTS
-    from repro.experiments.training import RunSpec, rl_games_params
+    from repro.experiments.training import rl_games_params
 
     preset = CPU.with_overrides(num_robots=robots, num_workers=workers)
     timer = _EpochTimer()
     with tempfile.TemporaryDirectory() as folder:
-        spec = RunSpec(EXPERIMENTS.get_experiment("full"), preset, seed=0, results_dir=Path(folder))
-        params = rl_games_params(spec)
+        plan = RunPlan(EXPERIMENTS.get_experiment("full"), preset, seed=0, results_dir=Path(folder))
+        params = rl_games_params(plan)
         params["config"].update(max_epochs=epochs, train_dir=folder)
         runner = Runner(algo_observer=timer.observer)
         with contextlib.redirect_stdout(io.StringIO()):  # rl_games prints its config and every epoch
@@ -308,7 +308,7 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
 
 
 def machine_info() -> dict[str, Any]:
-    from repro.envs.vector import available_cores
+    from repro.envs.pool import available_cores
 
     cpu = platform.processor() or "unknown"
     with contextlib.suppress(OSError):
@@ -456,7 +456,7 @@ def _memory_model(results: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """`repro bench`: measure, print the table, optionally write the JSON. Returns the exit status."""
-    from repro.envs.vector import available_cores
+    from repro.envs.pool import available_cores
 
     parser = argparse.ArgumentParser(prog="repro bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write every figure to this JSON file")

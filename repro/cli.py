@@ -9,11 +9,16 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from repro.envs.pool import available_cores
 from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
 from repro.experiments.registry import EXPERIMENTS
+
+if TYPE_CHECKING:
+    from repro.experiments.plan import RunPlan
 
 DEFAULT_PRESET = "cpu"
 DEFAULT_RESULTS = "results"
@@ -44,13 +49,6 @@ def count(minimum: int):
 
     parse.__name__ = "integer"  # argparse names the type in its messages
     return parse
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 def _preset(args) -> Preset:
@@ -98,7 +96,7 @@ def _check_memory(preset: Preset, backend: str) -> None:
     """Refuse up front a run this machine cannot hold, rather than swap for minutes and fail."""
     if backend != "process":
         return  # Ray actors run on the cluster's machines
-    workers = preset.num_workers or min(_cores(), preset.num_robots)
+    workers = preset.num_workers or min(available_cores(), preset.num_robots)
     needed = (LEARNER_MB + workers * WORKER_MB + preset.num_robots * ROBOT_MB
               + preset.horizon_length * preset.num_robots * ROLLOUT_KB_PER_STEP / 1024)  # fmt: skip
     available = _available_mb()
@@ -140,8 +138,9 @@ def _check_writable(folder: Path, what: str) -> None:
         raise ReproError(f"cannot write {what} in {folder}: {error.strerror or error}") from None
 
 
-def _spec(args, name: str):
-    from repro.experiments.training import RunSpec
+def _plan(args, name: str):
+    """The run plan of experiment `name` as the command line asks for it (built once per run)."""
+    from repro.experiments.plan import RunPlan
 
     experiment = EXPERIMENTS[name]
     if getattr(args, "reward_graph", None):
@@ -155,7 +154,7 @@ def _spec(args, name: str):
             raise ReproError(str(error)) from None
         experiment = dataclasses.replace(experiment, name=f"{name}-{structure.name}", reward=structure,
                                          summary=f"{experiment.summary}; reward graph {args.reward_graph}")  # fmt: skip
-    return RunSpec(experiment, _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
+    return RunPlan(experiment, _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
 
 
 def _same_command(args, name: str, resume: bool = True) -> str:
@@ -181,46 +180,52 @@ def _import_training():
         import repro.experiments.training  # noqa: F401
 
 
-def run_one(args, name: str) -> dict:
-    """Validate everything up front (arguments, memory, the checkpoint a deployment plays, the results folder)."""
+def run_one(args, name: str) -> tuple[dict, RunPlan]:
+    """Validate everything up front (arguments, memory, the checkpoint a deployment plays, the results folder), then
+    train or deploy-test; returns the run's metadata and its plan."""
     _import_training()
-    spec = _spec(args, name)
-    _check_memory(spec.preset, spec.backend)
-    trained = _trained_checkpoint(args, spec) if spec.experiment.is_deployment else None
-    _check_writable(spec.results_dir, "results")
-    print(f"{name}: preset {spec.preset.name} ({spec.preset.num_robots} robots, {spec.preset.episodes} episodes), "
-          f"seed {spec.seed}, results in {spec.path}", file=sys.stderr)  # fmt: skip
+    plan = _plan(args, name)
+    return _run_plan(args, plan), plan
+
+
+def _run_plan(args, plan: RunPlan) -> dict:
+    name = plan.experiment.name
+    _check_memory(plan.preset, plan.backend)
+    trained = _trained_checkpoint(args, plan) if plan.experiment.is_deployment else None
+    _check_writable(plan.results_dir, "results")
+    print(f"{name}: preset {plan.preset.name} ({plan.num_robots} robots, {plan.episodes} episodes), "
+          f"seed {plan.seed}, results in {plan.path}", file=sys.stderr)  # fmt: skip
     if trained is not None:
-        return _deploy(args, spec, trained)
+        return _deploy(args, plan, trained)
     from repro.experiments.training import train
 
-    return train(spec, resume=args.resume, progress=not args.quiet, allow_code_change=args.allow_code_change)
+    return train(plan, resume=args.resume, progress=not args.quiet, allow_code_change=args.allow_code_change)
 
 
-def _trained_checkpoint(args, spec) -> Path:
+def _trained_checkpoint(args, plan) -> Path:
     """The finished checkpoint a deployment test plays, or one line saying which command makes it."""
     from repro.experiments.training import latest_checkpoint
 
-    trained = dataclasses.replace(spec, experiment=EXPERIMENTS[spec.experiment.evaluates])
+    trained = dataclasses.replace(plan, experiment=EXPERIMENTS[plan.experiment.evaluates])
     found = latest_checkpoint(trained)
-    if found is None or found[0] < spec.preset.episodes:
+    if found is None or found[0] < plan.preset.episodes:
         raise ReproError(
-            f"{spec.experiment.name} plays the trained {trained.experiment.name} policy, and {trained.checkpoint_dir} "
+            f"{plan.experiment.name} plays the trained {trained.experiment.name} policy, and {trained.checkpoint_dir} "
             f"holds no finished one: run `{_same_command(args, trained.experiment.name, resume=False)}` first"
         )
     return found[1]
 
 
-def _deploy(args, spec, checkpoint: Path) -> dict:
+def _deploy(args, plan, checkpoint: Path) -> dict:
     from repro.experiments import runs
     from repro.experiments.evaluation import evaluate
 
     with contextlib.ExitStack() as stack:
-        stack.enter_context(runs.run_lock(spec.path))
-        stop = stack.enter_context(runs.StopSignals(shield_children=spec.backend == "process"))
-        stack.enter_context(runs.quiet_output(runs.log_path(spec.path)))
-        stack.enter_context(runs.guarded(spec.writer, stop))
-        return evaluate(spec, progress=not args.quiet, checkpoint=checkpoint)
+        stack.enter_context(runs.run_lock(plan.path))
+        stop = stack.enter_context(runs.StopSignals(shield_children=plan.backend == "process"))
+        stack.enter_context(runs.quiet_output(runs.log_path(plan.path)))
+        stack.enter_context(runs.guarded(plan.writer, stop))
+        return evaluate(plan, progress=not args.quiet, checkpoint=checkpoint)
 
 
 def cmd_list(args) -> int:
@@ -234,15 +239,13 @@ def cmd_list(args) -> int:
 
 
 def cmd_run(args) -> int:
-    meta = run_one(args, args.name)
+    meta, plan = run_one(args, args.name)
     print(f"{args.name}: {meta['status']}, {meta.get('steps_per_second') or 0:,.0f} robot-steps/s")
-    if not EXPERIMENTS[args.name].is_deployment:
+    if not plan.experiment.is_deployment:
         from repro.experiments import runs
-        from repro.experiments.training import RunSpec
 
-        spec: RunSpec = _spec(args, args.name)
-        print(f"checkpoints in {spec.checkpoint_dir}; rl_games' output, TensorBoard summaries and its own final "
-              f"last_*.pth (unused here) in {runs.log_path(spec.path).parent}", file=sys.stderr)  # fmt: skip
+        print(f"checkpoints in {plan.checkpoint_dir}; rl_games' output, TensorBoard summaries and its own final "
+              f"last_*.pth (unused here) in {runs.log_path(plan.path).parent}", file=sys.stderr)  # fmt: skip
     return 0
 
 
@@ -250,7 +253,7 @@ def cmd_reproduce(args) -> int:
     """Every training experiment, then every deployment test; finished runs are skipped, unfinished resumed."""
     args.resume = True
     for experiment in EXPERIMENTS.training + EXPERIMENTS.deployment:
-        meta = run_one(args, experiment.name)
+        meta, _ = run_one(args, experiment.name)
         print(f"{experiment.name}: {meta['status']}", file=sys.stderr)
     return 0
 
@@ -375,7 +378,7 @@ def _user_error(error: BaseException) -> bool:
     """Errors of the project's own types that a user causes: a results file, a worker that died or hung."""
     if isinstance(error, ReproError):
         return True
-    for module, name in (("repro.results", "ResultsError"), ("repro.envs.vector", "WorkerError")):
+    for module, name in (("repro.results", "ResultsError"), ("repro.envs.pool", "WorkerError")):
         kind = getattr(sys.modules.get(module), name, None)  # not imported: cannot be the error
         if kind is not None and isinstance(error, kind):
             return True

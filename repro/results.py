@@ -53,6 +53,8 @@ LEGACY_EPISODE_COLUMNS = (
 EPISODE_GATED_COLUMNS = ("max_gated", "first_pass_step")
 EPISODE_COLUMNS = LEGACY_EPISODE_COLUMNS + EPISODE_GATED_COLUMNS
 EPOCH_COLUMNS = ("experiment", "preset", "seed", "episode", "epoch", "skill", "q1", "median", "q3", "max")
+# The quantiles across robots that epochs.csv's q1, median and q3 are, and that the figures draw for episodes.
+QUARTILES = (0.25, 0.5, 0.75)
 # One row per rl_games epoch (rollout + update). `update` is rl_games' epoch number (1-based, continues on resume);
 # `episode`/`epoch` locate the rollout's first step; `global_step` counts robot-steps at the rollout's end.
 # lr_start: the learning rate the update began with; lr_end: after the adaptive schedule (what the next one uses).

@@ -10,8 +10,22 @@ import numpy as np
 from repro.envs.batch import RewardFunction, RobotBatch
 from repro.envs.joints import JOINT_NAMES
 from repro.envs.observation import OBSERVATION_SIZE, OBSERVATION_STRUCTURE
+from repro.envs.render import render_frame
 from repro.envs.simulation import STARTS, SimulationConfig
 from repro.envs.state import RobotState
+from repro.rewards.structures import make_reward
+
+ACTION_SIZE = len(JOINT_NAMES)  # one torque command per joint
+
+
+def action_space() -> gym.spaces.Box:
+    """The action space of one robot: `Box(-1, 1, (ACTION_SIZE,), float32)` (a fresh one: a Box carries an RNG)."""
+    return gym.spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
+
+
+def observation_space() -> gym.spaces.Box:
+    """The observation space of one robot: `Box(-inf, inf, (OBSERVATION_SIZE,), float32)`."""
+    return gym.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32)
 
 
 @dataclass(frozen=True)
@@ -56,12 +70,6 @@ class EnvConfig:
         return int(self.stagnation_min_fraction * self.clamp_ramp_fraction * self.episode_steps)
 
 
-def default_reward() -> RewardFunction:
-    from repro.rewards.structures import make_reward
-
-    return make_reward("graph")
-
-
 class ICubDevelopEnv(gym.Env):
     """The 32-DoF iCub (V2_7 or V3) lying on its back, learning to roll over, kneel, crouch, crawl, stand and walk.
 
@@ -94,12 +102,12 @@ class ICubDevelopEnv(gym.Env):
 
     def __init__(self, config: EnvConfig | None = None, reward: RewardFunction | None = None, render_mode=None):
         self.config = config or EnvConfig()
-        self.reward_function = reward if reward is not None else default_reward()
+        self.reward_function = reward if reward is not None else make_reward()
         self.render_mode = render_mode
         self.batch = RobotBatch(1, self.config, self.reward_function, render=render_mode == "rgb_array")  # robot 0
         self.sim = self.batch.sims[0]
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (len(JOINT_NAMES),), np.float32)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32)
+        self.action_space = action_space()
+        self.observation_space = observation_space()
         self.observation_structure = OBSERVATION_STRUCTURE
 
     @property
@@ -128,8 +136,6 @@ class ICubDevelopEnv(gym.Env):
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), _first_robot(info)
 
     def render(self):
-        from repro.envs.render import render_frame
-
         return render_frame(self.sim)
 
     def close(self):

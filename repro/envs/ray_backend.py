@@ -1,4 +1,4 @@
-"""The vector env's workers as Ray actors, so one training run can span a Ray cluster.
+"""The vector env's workers as Ray actors (a `repro.envs.pool.WorkerPool`), so one run can span a Ray cluster.
 
 Each actor is a `RobotGroup` (the same class the process backend runs) holding one CPU. The run joins a cluster
 through `ray_address` or `RAY_ADDRESS`; without either it starts a local Ray instance with one CPU per worker.
@@ -13,15 +13,8 @@ import time
 
 import numpy as np
 
-from repro.envs.vector import (
-    HANG_TIMEOUT,
-    SINGLE_THREAD_ENV,
-    START_TIMEOUT,
-    RobotGroup,
-    WorkerError,
-    describe_robots,
-    robot_phrase,
-)
+from repro.envs.pool import HANG_TIMEOUT, SINGLE_THREAD_ENV, START_TIMEOUT, WorkerError, describe_robots, robot_phrase
+from repro.envs.worker import RobotGroup
 
 RAY_POLL_INTERVAL = 0.5  # s between progress checks while waiting for actors
 PROGRESS_QUERY_TIMEOUT = 5.0  # s to answer a progress query; a busy actor answers in milliseconds
@@ -46,7 +39,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     return True
 
 
-class RayPool:
+class RayPool:  # a repro.envs.pool.WorkerPool
     """One Ray actor per worker, each owning a contiguous slice of robots."""
 
     def __init__(self, slices, env_config, reward, seed, hang_timeout=HANG_TIMEOUT, address=None):

@@ -13,28 +13,20 @@ from typing import Any
 
 import numpy as np
 import torch
+from rl_games.torch_runner import Runner
 
-from repro.experiments.presets import Preset
-from repro.experiments.recording import EpisodeRecorder, structure_passing_scores
+from repro.envs.icub_env import action_space, observation_space
+from repro.experiments.plan import RunPlan
+from repro.experiments.recording import EpisodeRecorder
 from repro.experiments.registry import EXPERIMENTS
-from repro.experiments.training import RunSpec, env_config, latest_checkpoint, rl_games_params, run_metadata
+from repro.experiments.rlgames_adapter import env_info
+from repro.experiments.training import latest_checkpoint, rl_games_params, run_metadata
 
 
-def load_policy(spec: RunSpec, checkpoint: Path):
-    """An rl_games player for the trained network of `spec`, with weights (and input normalization) restored."""
-    import gymnasium as gym
-    from rl_games.torch_runner import Runner
-
-    import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
-    from repro.envs.observation import OBSERVATION_SIZE
-
-    params = rl_games_params(spec)
-    params["config"]["env_info"] = {  # the player must not start its own simulation workers
-        "observation_space": gym.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32),
-        "action_space": gym.spaces.Box(-1.0, 1.0, (32,), np.float32),
-        "agents": 1,
-        "value_size": 1,
-    }
+def load_policy(plan: RunPlan, checkpoint: Path):
+    """An rl_games player for the trained network of `plan`, with weights (and input normalization) restored."""
+    params = rl_games_params(plan)
+    params["config"]["env_info"] = env_info(observation_space(), action_space())  # the player starts no workers
     runner = Runner()
     runner.load({"params": params})
     player = runner.create_player()
@@ -43,43 +35,36 @@ def load_policy(spec: RunSpec, checkpoint: Path):
     return player
 
 
-def trained_checkpoint(spec: RunSpec) -> Path:
-    found = latest_checkpoint(spec)
-    if found is None or found[0] < spec.preset.episodes:
+def trained_checkpoint(plan: RunPlan) -> Path:
+    found = latest_checkpoint(plan)
+    if found is None or found[0] < plan.preset.episodes:
         raise FileNotFoundError(
-            f"no finished checkpoint of {spec.experiment.name!r} at preset {spec.preset.name!r}, seed {spec.seed} "
-            f"in {spec.checkpoint_dir}: run `repro run {spec.experiment.name} --preset {spec.preset.name} "
-            f"--seed {spec.seed}` first"
+            f"no finished checkpoint of {plan.experiment.name!r} at preset {plan.preset.name!r}, seed {plan.seed} "
+            f"in {plan.checkpoint_dir}: run `repro run {plan.experiment.name} --preset {plan.preset.name} "
+            f"--seed {plan.seed}` first"
         )
     return found[1]
 
 
-def evaluate(spec: RunSpec, progress: bool = True, checkpoint: Path | None = None) -> dict[str, Any]:
-    """Play the checkpoint of the experiment `spec.experiment` evaluates, with this experiment's switches.
+def evaluate(plan: RunPlan, progress: bool = True, checkpoint: Path | None = None) -> dict[str, Any]:
+    """Play the checkpoint of the experiment `plan.experiment` evaluates, with this experiment's switches.
 
     Writes episodes.csv / epochs.csv / run.json in the training format, for `preset.eval_episodes` episodes.
     """
-    from repro.envs.vector import VectorEnv
-
-    experiment = spec.experiment
+    experiment = plan.experiment
     if not experiment.is_deployment:
         raise ValueError(f"{experiment.name!r} is a training experiment: train it, do not evaluate it")
-    trained = dataclasses.replace(spec, experiment=EXPERIMENTS[experiment.evaluates])
+    trained = dataclasses.replace(plan, experiment=EXPERIMENTS[experiment.evaluates])
     checkpoint = checkpoint or trained_checkpoint(trained)
-    writer = spec.writer
+    writer = plan.writer
     if writer.run_path.exists() and writer.read_run()["status"] == "finished":
         return writer.read_run()
     writer.truncate(0)  # a deployment test is short: an interrupted one starts over
-    preset: Preset = dataclasses.replace(spec.preset, episodes=spec.preset.eval_episodes)
-    config = env_config(experiment, preset)
-    writer.write_run(run_metadata(spec, {"checkpoint": str(checkpoint), "env": config}, "running"))
+    writer.write_run(run_metadata(plan, {"checkpoint": str(checkpoint), "env": plan.env}, "running"))
     player = load_policy(trained, checkpoint)
-    recorder = EpisodeRecorder(writer, preset.num_robots, preset.episode_steps, preset.horizon_length,
-                               structure_passing_scores(experiment.reward), preset.episodes,
-                               progress=progress)  # fmt: skip
+    recorder = EpisodeRecorder.for_plan(plan, progress=progress)
     start = time.perf_counter()
-    with VectorEnv(preset.num_robots, preset.num_workers, config, experiment.reward, seed=spec.seed + 10_000,
-                   backend=spec.backend, ray_address=spec.ray_address) as env:  # fmt: skip
+    with plan.vector_env() as env:
         obs = env.reset()
         while not recorder.done:
             with torch.no_grad():

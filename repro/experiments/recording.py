@@ -6,28 +6,16 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
+import torch
+from rl_games.common.diagnostics import DefaultDiagnostics, PpoDiagnostics
 
-from repro.results import RunWriter
+from repro.results import QUARTILES, RunWriter
 
-
-def structure_passing_scores(reward) -> dict[str, float]:
-    """Passing score of every skill in a run's own reward structure (a structure name or a `RewardStructure`).
-
-    A skill passes at the lowest passing score of the edges leaving it (where it first unlocks a child); a skill
-    with no edge out (a leaf, or a skill the structure does not use) keeps its default from `PASSING_SCORES`.
-    """
-    from repro.rewards.skills import PASSING_SCORES
-    from repro.rewards.structures import get_structure
-
-    structure = get_structure(reward) if isinstance(reward, str) else reward
-    scores = dict(PASSING_SCORES)
-    for skill in scores:
-        out = [edge.passing_score for edge in structure.edges if edge.parent == skill]
-        if out:
-            scores[skill] = float(min(out))
-    return scores
+if TYPE_CHECKING:
+    from repro.experiments.plan import RunPlan
 
 
 def gated_rewards(reward_terms: Mapping[str, np.ndarray], skills: tuple[str, ...], num_robots: int) -> np.ndarray:
@@ -46,8 +34,15 @@ class EpisodeRecorder:
 
     Episodes are synchronized windows of `episode_steps` steps; an epoch is `horizon` steps of a window (the last
     one shorter when the window is not a multiple of it). Rows are written when their epoch or episode completes.
-    `passing_scores` are the run's own (see `structure_passing_scores`): they decide `passed` and the first pass.
+    `passing_scores` are the run's own (its reward structure's `passing_scores`): they decide `passed` and the first
+    pass. `for_plan` takes all of these from a run plan.
     """
+
+    @classmethod
+    def for_plan(cls, plan: RunPlan, start_episode: int = 0, progress: bool = True) -> EpisodeRecorder:
+        """The recorder of a run: its writer, robots, episode and epoch lengths, passing scores and episodes."""
+        return cls(plan.writer, plan.num_robots, plan.episode_steps, plan.horizon_length, plan.passing_scores,
+                   plan.episodes, start_episode=start_episode, progress=progress)  # fmt: skip
 
     def __init__(
         self,
@@ -122,7 +117,7 @@ class EpisodeRecorder:
 
     def _write_epoch(self) -> None:
         mean = self.epoch_sum / self.epoch_count  # (N, S): each robot's mean raw reward over the epoch
-        q1, median, q3 = np.quantile(mean, [0.25, 0.5, 0.75], axis=0)
+        q1, median, q3 = np.quantile(mean, list(QUARTILES), axis=0)
         epoch = (self.window_step - 1) // self.horizon
         self.writer.append_epochs(
             [
@@ -175,9 +170,12 @@ class DiagnosticsRecorder:
         self.stats: tuple | None = None
         self.lr_start: float | None = None
 
-    def attach(self, algo) -> None:
-        from rl_games.common.diagnostics import DefaultDiagnostics, PpoDiagnostics
+    @classmethod
+    def for_plan(cls, plan: RunPlan, start_episode: int = 0) -> DiagnosticsRecorder:
+        return cls(plan.writer, plan.num_robots, plan.episode_steps, plan.horizon_length, plan.episodes,
+                   start_episode)  # fmt: skip
 
+    def attach(self, algo) -> None:
         if type(algo.diagnostics) is DefaultDiagnostics:
             algo.diagnostics = PpoDiagnostics()
         train_epoch, train_actor_critic = algo.train_epoch, algo.train_actor_critic
@@ -199,8 +197,6 @@ class DiagnosticsRecorder:
     def epoch_done(self, algo, update: int) -> None:
         if self.stats is None or self.rollout_start is None or self.rollout_start >= self.end:
             return  # rl_games' last epoch may run past the final episode: not part of the run
-        import torch
-
         # a2c_continuous: (step, play, update, total times, a_losses, c_losses, b_losses, entropies, kls, lr, mul)
         a_losses, c_losses, entropies, kls = self.stats[4], self.stats[5], self.stats[7], self.stats[8]
 

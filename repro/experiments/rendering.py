@@ -13,6 +13,8 @@ import torch
 from repro.errors import CheckpointError
 from repro.experiments.presets import PPOSettings, Preset
 from repro.experiments.registry import EXPERIMENTS, Experiment
+from repro.results import ResultsError, read_run
+from repro.rewards.structures import Edge, RewardStructure, make_reward
 
 GIF_EVERY = 6  # control steps between GIF frames (10 frames per simulated second)
 GIF_FPS = 10
@@ -23,8 +25,6 @@ def run_of_checkpoint(checkpoint: Path) -> tuple[Experiment, Preset, int] | None
 
     Read from its run.json, so renamed presets (`cpu-episodes6`) and custom reward graphs come back exactly.
     """
-    from repro.results import ResultsError, read_run
-
     folder = Path(checkpoint).parent.parent
     if Path(checkpoint).parent.name != "checkpoints" or not (folder / "run.json").is_file():
         return None
@@ -47,8 +47,6 @@ def _preset(fields: dict[str, Any]) -> Preset:
 def _experiment(name: str, fields: dict[str, Any]) -> Experiment:
     if name in EXPERIMENTS:
         return EXPERIMENTS[name]
-    from repro.rewards.structures import Edge, RewardStructure  # a custom reward graph, stored in full
-
     known = {f.name for f in dataclasses.fields(Experiment)}
     values = {k: v for k, v in fields.items() if k in known}
     values["tags"] = tuple(values.get("tags", ()))
@@ -93,19 +91,19 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     with quiet_output(Path(os.devnull)):
         from repro.envs.icub_env import ICubDevelopEnv
         from repro.experiments.evaluation import load_policy
-        from repro.experiments.training import RunSpec, env_config
-        from repro.rewards.skills import PASSING_SCORES
-        from repro.rewards.structures import make_reward
+        from repro.experiments.plan import RunPlan
 
+        plan = RunPlan(experiment, preset, seed)
         try:
-            player = load_policy(RunSpec(experiment, preset, seed), checkpoint)
+            player = load_policy(plan, checkpoint)
         except RuntimeError as error:  # load_state_dict: the weights do not fit the preset's network
             reason = str(error).strip().splitlines()[0]
             raise CheckpointError(f"{checkpoint} does not fit the network of preset {preset.name!r} (pass the "
                                   f"--preset it was trained at): {reason}") from None  # fmt: skip
     torch.manual_seed(seed)  # sampled actions replay with the same seed
-    env = ICubDevelopEnv(env_config(experiment, preset), reward=make_reward(experiment.reward), render_mode="rgb_array")
-    steps = steps or preset.episode_steps
+    env = ICubDevelopEnv(plan.env, reward=make_reward(plan.reward), render_mode="rgb_array")
+    passing_scores = plan.passing_scores  # the run's own structure's, as `passed` in results
+    steps = steps or plan.episode_steps
     obs, _ = env.reset(seed=seed)
     moments = [("start", 0, env.render())]
     passed: set[str] = set()
@@ -114,7 +112,7 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
         with torch.no_grad():
             action = player.get_action(torch.from_numpy(obs[None]), is_deterministic=not stochastic)
         obs, _, terminated, truncated, info = env.step(np.clip(action.numpy().reshape(-1), -1, 1))
-        newly = [s for s, r in info.get("skill_rewards", {}).items() if s not in passed and r >= PASSING_SCORES[s]]
+        newly = [s for s, r in info.get("skill_rewards", {}).items() if s not in passed and r >= passing_scores[s]]
         if newly or step % GIF_EVERY == 0:
             frame = env.render()
             frames.append(frame)
@@ -132,7 +130,7 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
         ax.imshow(frame)
         ax.set_title(f"{label.replace('_', ' ')}\nstep {step} ({step / 60:.1f} s)", fontsize=8)
         ax.axis("off")
-    missing = [s for s in PASSING_SCORES if s not in passed]
+    missing = [s for s in passing_scores if s not in passed]
     note = f"; not reached: {', '.join(missing)}" if missing else ""
     actions = "sampled actions" if stochastic else "mean actions"
     trained = f"{checkpoint.parent.parent.name}/{checkpoint.name}"  # <preset>-seed<S>/episode<K>.pth

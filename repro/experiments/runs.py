@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from repro.errors import ConfigMismatchError, ReproError, RunExistsError, RunInterrupted, RunLockedError
+from repro.rewards.structures import get_structure
 
 LOCK_FILE = ".lock"
 LOG_DIR = "rl_games"  # rl_games' own folder in the run folder (kept out of git)
@@ -235,8 +236,6 @@ def _jsonable(value: Any) -> Any:
 def _reward_fields(reward: Any) -> dict[str, Any]:
     """A reward structure as named fields: its name, roots and every edge's passing score."""
     if isinstance(reward, str):
-        from repro.rewards.structures import get_structure
-
         try:
             reward = get_structure(reward)
         except ValueError:

@@ -1,4 +1,8 @@
-"""The one module that talks to rl_games: builds the params tree from a preset, trains, records, checkpoints."""
+"""Training through rl_games: the params tree from a run plan, the training loop's observer, checkpoints, run.json.
+
+rl_games itself is reached here and in `repro.experiments.rlgames_adapter` (the env it steps); evaluation plays its
+checkpoints with the same params tree.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,6 @@ import platform
 import random
 import subprocess
 import time
-from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -16,59 +19,18 @@ from typing import Any
 import numpy as np
 import torch
 from rl_games.common.algo_observer import AlgoObserver
+from rl_games.torch_runner import Runner
 
-from repro.envs.icub_env import EnvConfig
-from repro.envs.simulation import SimulationConfig
 from repro.errors import ReproError
 from repro.experiments import runs
-from repro.experiments.presets import Preset
-from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder, structure_passing_scores
-from repro.experiments.registry import Experiment
-from repro.results import RunWriter, run_dir
+from repro.experiments.plan import RunPlan
+from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder
+from repro.experiments.rlgames_adapter import ENV_NAME  # importing it registers the env with rl_games
+from repro.results import RunWriter
+from repro.rewards.skills import PASSING_SCORES
 
-RL_GAMES_ENV = "repro_icub"
-CHECKPOINTS = "checkpoints"
 PROGRESS_WARMUP_EPOCHS = 3  # the first epochs include start-up: no rate or time left before they are done
 VERSIONED_PACKAGES = ("repro", "torch", "rl-games", "pybullet", "gymnasium", "numpy", "pandas", "icub-models", "ray")
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """Everything that identifies one run. `seed` feeds rl_games, numpy, torch, Python's random and the robots."""
-
-    experiment: Experiment
-    preset: Preset
-    seed: int = 0
-    results_dir: Path = Path("results")
-    backend: str = "process"  # simulation workers: "process" or "ray"
-    ray_address: str | None = None
-
-    @property
-    def path(self) -> Path:
-        """The run's results folder (not created here)."""
-        return run_dir(self.results_dir, self.experiment.name, self.preset.name, self.seed)
-
-    @property
-    def writer(self) -> RunWriter:
-        return RunWriter(self.results_dir, self.experiment.name, self.preset.name, self.seed)
-
-    @property
-    def checkpoint_dir(self) -> Path:
-        return self.path / CHECKPOINTS
-
-
-def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
-    """The environment of an experiment at a preset: the experiment's switches, the preset's episode length."""
-    simulation = SimulationConfig(robot=preset.robot)
-    if preset.settle_steps is not None:
-        simulation = dataclasses.replace(simulation, settle_steps=preset.settle_steps)
-    return EnvConfig(
-        episode_steps=preset.episode_steps,
-        ego_centric=experiment.ego_centric,
-        cpg=experiment.cpg,
-        clamp=experiment.clamp,
-        simulation=simulation,
-    )
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -82,12 +44,12 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
-    """The rl_games params tree for a run, built from the preset (no YAML copies per ablation)."""
-    preset, ppo = spec.preset, spec.preset.ppo
-    name = f"{spec.experiment.name}-{preset.name}-seed{spec.seed}"
+def rl_games_params(plan: RunPlan, start_episode: int = 0) -> dict[str, Any]:
+    """The rl_games params tree for a run, built from its plan (no YAML copies per ablation)."""
+    preset, ppo = plan.preset, plan.preset.ppo
+    name = plan.name
     return {
-        "seed": spec.seed,
+        "seed": plan.seed,
         "algo": {"name": "a2c_continuous"},
         "model": {"name": "continuous_a2c_logstd"},
         "network": {
@@ -113,17 +75,9 @@ def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
         "config": {
             "name": name,
             "full_experiment_name": name,
-            "train_dir": str(spec.path / "rl_games"),  # rl_games' own TensorBoard summaries live here
-            "env_name": RL_GAMES_ENV,
-            "env_config": {
-                "num_workers": preset.num_workers,
-                "env_config": env_config(spec.experiment, preset),
-                "reward": spec.experiment.reward,
-                "seed": spec.seed,
-                "start_episode": start_episode,
-                "backend": spec.backend,
-                "ray_address": spec.ray_address,
-            },
+            "train_dir": str(plan.path / runs.LOG_DIR),  # rl_games' own TensorBoard summaries live here
+            "env_name": ENV_NAME,
+            "env_config": {"plan": plan, "start_episode": start_episode},  # rl_games adds "seed" (= the plan's)
             "device": "cpu",
             "device_name": "cpu",
             "torch_compile": False,
@@ -134,13 +88,13 @@ def rl_games_params(spec: RunSpec, start_episode: int = 0) -> dict[str, Any]:
             "normalize_value": ppo.normalize_value,
             "value_bootstrap": ppo.value_bootstrap,
             "normalize_advantage": ppo.normalize_advantage,
-            "num_actors": preset.num_robots,
+            "num_actors": plan.num_robots,  # rl_games' name for the robot count
             "reward_shaper": {"scale_value": ppo.reward_scale},
             "gamma": preset.gamma,
             "tau": ppo.tau,
             # An experiment without updates (untrained) runs the same rollouts and update code with a zero rate.
-            "learning_rate": preset.learning_rate if spec.experiment.updates else 0.0,
-            "lr_schedule": ppo.lr_schedule if spec.experiment.updates else None,
+            "learning_rate": preset.learning_rate if plan.experiment.updates else 0.0,
+            "lr_schedule": ppo.lr_schedule if plan.experiment.updates else None,
             "kl_threshold": ppo.kl_threshold,
             "score_to_win": float("inf"),  # HumanoidPPO stops at 20000; a developmental run always runs its episodes
             "max_epochs": preset.max_epochs,
@@ -201,16 +155,16 @@ def machine() -> dict[str, Any]:
             "python": platform.python_version(), "system": platform.platform()}  # fmt: skip
 
 
-def run_metadata(spec: RunSpec, params: dict, status: str, **extra) -> dict[str, Any]:
+def run_metadata(plan: RunPlan, params: dict, status: str, **extra) -> dict[str, Any]:
     return {
-        "experiment": spec.experiment.name,
-        "preset": spec.preset.name,
-        "seed": spec.seed,
+        "experiment": plan.experiment.name,
+        "preset": plan.preset.name,
+        "seed": plan.seed,
         "status": status,
-        "num_robots": spec.preset.num_robots,
-        "robot": spec.preset.robot,
-        "episodes": spec.preset.episodes,
-        "config": jsonable({"experiment": spec.experiment, "preset": spec.preset, "rl_games": params}),
+        "num_robots": plan.num_robots,
+        "robot": plan.robot,
+        "episodes": plan.preset.episodes,
+        "config": jsonable({"experiment": plan.experiment, "preset": plan.preset, "rl_games": params}),
         "git_commit": git_commit(),
         "versions": versions(),
         "machine": machine(),
@@ -220,9 +174,9 @@ def run_metadata(spec: RunSpec, params: dict, status: str, **extra) -> dict[str,
     }
 
 
-def latest_checkpoint(spec: RunSpec) -> tuple[int, Path] | None:
+def latest_checkpoint(plan: RunPlan) -> tuple[int, Path] | None:
     """(episode to start at, checkpoint file) of the newest per-episode checkpoint of a run, if any."""
-    found = sorted(spec.checkpoint_dir.glob("episode*.pth"))
+    found = sorted(plan.checkpoint_dir.glob("episode*.pth"))
     if not found:
         return None
     return int(found[-1].stem.removeprefix("episode")), found[-1]
@@ -231,24 +185,22 @@ def latest_checkpoint(spec: RunSpec) -> tuple[int, Path] | None:
 class TrainingObserver(AlgoObserver):
     """Feeds rl_games' per-step infos to the recorder; checkpoints and reseeds at every episode boundary."""
 
-    def __init__(self, spec: RunSpec, recorder: EpisodeRecorder, start_episode: int):
+    def __init__(self, plan: RunPlan, recorder: EpisodeRecorder, start_episode: int):
         super().__init__()
-        self.spec = spec
+        self.plan = plan
         self.recorder = recorder
         self.start_episode = start_episode
         self.ended_in_epoch: int | None = None
         self.resumed = start_episode > 0
         self.algo = None
-        preset = spec.preset
-        self.diagnostics = DiagnosticsRecorder(spec.writer, preset.num_robots, preset.episode_steps,
-                                               preset.horizon_length, preset.episodes, start_episode)  # fmt: skip
+        self.diagnostics = DiagnosticsRecorder.for_plan(plan, start_episode)
 
     def after_init(self, algo):
         self.algo = algo
         self.diagnostics.attach(algo)
-        if not self.spec.experiment.updates:
+        if not self.plan.experiment.updates:
             freeze_normalizers(algo.model)
-        seed_everything(episode_seed(self.spec.seed, self.start_episode))  # last RNG use before the first rollout
+        seed_everything(episode_seed(self.plan.seed, self.start_episode))  # last RNG use before the first rollout
 
     def process_infos(self, infos, done_indices):
         if self.resumed:  # rl_games restores the optimizer (and its lr) but starts its own lr variable afresh
@@ -270,14 +222,14 @@ class TrainingObserver(AlgoObserver):
             return
         next_episode = self.ended_in_epoch + 1
         self.ended_in_epoch = None
-        self.spec.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        self.plan.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         # Written aside, then renamed: a kill never leaves a half-written checkpoint where --resume looks.
-        partial = self.spec.checkpoint_dir / f"partial-episode{next_episode:04d}"  # rl_games appends .pth
+        partial = self.plan.checkpoint_dir / f"partial-episode{next_episode:04d}"  # rl_games appends .pth
         self.algo.save(str(partial))
-        os.replace(f"{partial}.pth", self.spec.checkpoint_dir / f"episode{next_episode:04d}.pth")
+        os.replace(f"{partial}.pth", self.plan.checkpoint_dir / f"episode{next_episode:04d}.pth")
         rate = self.recorder.progress.steps_per_second
-        self.spec.writer.update_run(episodes_done=next_episode, steps_per_second=rate)
-        seed_everything(episode_seed(self.spec.seed, next_episode))
+        self.plan.writer.update_run(episodes_done=next_episode, steps_per_second=rate)
+        seed_everything(episode_seed(self.plan.seed, next_episode))
 
 
 def freeze_normalizers(model: torch.nn.Module) -> None:
@@ -294,16 +246,17 @@ def _numpy(value) -> np.ndarray:
     return np.asarray(value)
 
 
-def run_fingerprint(spec: RunSpec) -> dict[str, Any]:
-    """What decides the rows a run writes (see `runs.fingerprint`); stored in run.json, compared on resume."""
-    from repro.rewards.skills import PASSING_SCORES
+def run_fingerprint(plan: RunPlan) -> dict[str, Any]:
+    """What decides the rows a run writes (see `runs.fingerprint`); stored in run.json, compared on resume.
 
+    The structure's own passing scores are among its `reward.edges.*` fields; `passing_scores` records the skills'
+    defaults (`PASSING_SCORES`), as every run.json written so far does.
+    """
     code = {"git_commit": git_commit(), "repro": versions()["repro"]}
-    return runs.fingerprint(spec.preset, spec.experiment, env_config(spec.experiment, spec.preset), PASSING_SCORES,
-                            code)  # fmt: skip
+    return runs.fingerprint(plan.preset, plan.experiment, plan.env, PASSING_SCORES, code)
 
 
-def train(spec: RunSpec, resume: bool = False, progress: bool = True,
+def train(plan: RunPlan, resume: bool = False, progress: bool = True,
           allow_code_change: bool = False) -> dict[str, Any]:  # fmt: skip
     """Train one experiment at one preset; returns the final run metadata.
 
@@ -316,18 +269,18 @@ def train(spec: RunSpec, resume: bool = False, progress: bool = True,
     SIGTERM stop the run between two steps: run.json says `interrupted` and `RunInterrupted` is raised.
     rl_games' output goes to `<run>/rl_games/output.log`.
     """
-    if spec.experiment.is_deployment:
-        raise ReproError(f"{spec.experiment.name!r} is a deployment experiment: evaluate it, do not train it")
-    requested = run_fingerprint(spec)
-    with runs.run_lock(spec.path) as lock:
-        writer = spec.writer
+    if plan.experiment.is_deployment:
+        raise ReproError(f"{plan.experiment.name!r} is a deployment experiment: evaluate it, do not train it")
+    requested = run_fingerprint(plan)
+    with runs.run_lock(plan.path) as lock:
+        writer = plan.writer
         start_episode, checkpoint, extra = 0, None, {"fingerprint": requested}
         if writer.run_path.exists():
             meta = writer.read_run()
             if meta["status"] == "finished":
                 runs.check_same_config(meta, requested, writer.path, resuming=False)
                 return meta
-            found = latest_checkpoint(spec)
+            found = latest_checkpoint(plan)
             if not resume:
                 runs.refuse_unfinished(writer.path, meta, lock, found[0] if found else None)
             crossed = runs.check_same_config(meta, requested, writer.path, True, allow_code_change)
@@ -337,34 +290,27 @@ def train(spec: RunSpec, resume: bool = False, progress: bool = True,
                                                                if crossed else [])  # fmt: skip
             if history:
                 extra["code_history"] = history
-        with runs.StopSignals(shield_children=spec.backend == "process") as stop, \
+        with runs.StopSignals(shield_children=plan.backend == "process") as stop, \
                 runs.quiet_output(runs.log_path(writer.path)), runs.guarded(writer, stop):  # fmt: skip
-            return _train_from(spec, start_episode, checkpoint, progress, extra)
+            return _train_from(plan, start_episode, checkpoint, progress, extra)
 
 
-def _train_from(spec: RunSpec, start_episode: int, checkpoint: Path | None, progress: bool,
+def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, progress: bool,
                 extra: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
     """The training itself, in a locked run folder, from `start_episode` (and its checkpoint, if any)."""
-    from rl_games.torch_runner import Runner
-
-    import repro.envs.rlgames_adapter  # noqa: F401  (registers the env with rl_games)
-
-    writer = spec.writer
+    writer = plan.writer
     writer.truncate(start_episode)
 
-    params = rl_games_params(spec, start_episode)
-    writer.write_run(run_metadata(spec, params, "running", episodes_done=start_episode, started=time.time(),
+    params = rl_games_params(plan, start_episode)
+    writer.write_run(run_metadata(plan, params, "running", episodes_done=start_episode, started=time.time(),
                                   **extra))  # fmt: skip
-    recorder = EpisodeRecorder(writer, spec.preset.num_robots, spec.preset.episode_steps,
-                               spec.preset.horizon_length, structure_passing_scores(spec.experiment.reward),
-                               spec.preset.episodes,
-                               start_episode=start_episode, progress=progress)  # fmt: skip
-    recorder.progress.warm_up(PROGRESS_WARMUP_EPOCHS * spec.preset.horizon_length * spec.preset.num_robots)
-    observer = TrainingObserver(spec, recorder, start_episode)
+    recorder = EpisodeRecorder.for_plan(plan, start_episode=start_episode, progress=progress)
+    recorder.progress.warm_up(PROGRESS_WARMUP_EPOCHS * plan.horizon_length * plan.num_robots)
+    observer = TrainingObserver(plan, recorder, start_episode)
     runner = Runner(algo_observer=observer)
     runner.load({"params": params})
     start = time.perf_counter()
-    seed_everything(spec.seed)  # the network's initial weights: whatever ran before in this process
+    seed_everything(plan.seed)  # the network's initial weights: whatever ran before in this process
     try:
         if not recorder.done:
             runner.run({"train": True, "play": False, "checkpoint": str(checkpoint) if checkpoint else None,

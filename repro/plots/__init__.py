@@ -19,6 +19,7 @@ TRAINING_EXPERIMENTS = ("full", "single", "sum", "linear", "tree", "no-ego", "no
 STRUCTURE_ABLATIONS = ("single", "sum", "linear", "tree")  # drawn against "full" on shared axes
 DEPLOYMENT_EXPERIMENTS = ("deploy-no-cpg", "deploy-no-clamp")  # evaluated from a trained "full" checkpoint
 REFERENCE_EXPERIMENT = "full"
+PRESET_PREFERENCE = ("paper", "cpu", "smoke")  # the preset drawn when none is named: the first one with results
 
 # What each experiment changes relative to the full method, in the paper's words; used in figure titles.
 EXPERIMENT_TITLES = {
@@ -69,8 +70,6 @@ def drawable_preset(results: Results) -> str | None:
     how many episode rows they hold. A run started and stopped before its first episode ended has nothing to draw,
     so it never hides results beside it. None when no run has a complete episode.
     """
-    from repro.plots.figures import PRESET_PREFERENCE
-
     rows = results.episodes["preset"].value_counts()
     if rows.empty:
         return None
@@ -95,6 +94,7 @@ __all__ = [
     "DRAWN_FROM_RESULTS",
     "EXPERIMENT_COLOURS",
     "EXPERIMENT_TITLES",
+    "PRESET_PREFERENCE",
     "REFERENCE_EXPERIMENT",
     "SKILL_COLOURS",
     "SKILL_LABELS",

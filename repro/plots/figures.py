@@ -22,6 +22,7 @@ from repro.plots import (
     DEPLOYMENT_EXPERIMENTS,
     EXPERIMENT_COLOURS,
     EXPERIMENT_TITLES,
+    PRESET_PREFERENCE,
     REFERENCE_EXPERIMENT,
     SKILL_COLOURS,
     SKILL_LABELS,
@@ -32,7 +33,6 @@ from repro.plots import (
 from repro.results import SKILL_ORDER, Results, ResultsError, RunKey, load_results
 
 # Presets in the order figures prefer them when results hold several (the largest-scale one first).
-PRESET_PREFERENCE = ("paper", "cpu", "smoke")
 FIRST_EPISODES = 10  # panel (c) shows episodes 0-10, as the paper does
 BAND_ALPHA = 0.25
 REWARD_LIMITS = (0.0, 1.02)  # raw skill rewards are in [0, 1]

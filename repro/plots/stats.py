@@ -12,9 +12,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from repro.results import SKILL_ORDER, RunKey
+from repro.results import QUARTILES, SKILL_ORDER, RunKey
 
-QUARTILES = (0.25, 0.5, 0.75)
 # A skill counts as acquired in an episode when at least this fraction of robots passed it (the median robot).
 MEDIAN_ROBOT_FRACTION = 0.5
 # The stand-up is centred where the stand median first reaches this fraction of its maximum in the episode.

@@ -34,8 +34,10 @@ convention in every structure.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from numbers import Real
+from pathlib import Path
 
 import numpy as np
 
@@ -106,6 +108,20 @@ class RewardStructure:
     def term_names(self) -> tuple[str, ...]:
         """Names of the reward terms: the root skills, then one `parent->child` per edge."""
         return self.roots + tuple(e.name for e in self.edges)
+
+    @property
+    def passing_scores(self) -> dict[str, float]:
+        """Passing score of every skill in this structure, the one `passed` in results.py is measured against.
+
+        A skill passes at the lowest passing score of the edges leaving it (where it first unlocks a child); a skill
+        with no edge out (a leaf, or a skill the structure does not use) keeps its default from `PASSING_SCORES`.
+        """
+        scores = dict(PASSING_SCORES)
+        for skill in scores:
+            out = [edge.passing_score for edge in self.edges if edge.parent == skill]
+            if out:
+                scores[skill] = float(min(out))
+        return scores
 
 
 def _find_cycle(edges: tuple[Edge, ...]) -> list[str]:
@@ -192,6 +208,7 @@ def summed() -> RewardStructure:
 
 
 STRUCTURES: dict[str, RewardStructure] = {s.name: s for s in (graph(), single(), summed(), linear(), tree())}
+DEFAULT_STRUCTURE = "graph"  # the paper's method; every default reward in the package is this name
 
 
 def get_structure(name: str) -> RewardStructure:
@@ -208,9 +225,6 @@ def load_structure(path) -> RewardStructure:
     An edge may leave out its passing score (the parent's `PASSING_SCORES` entry is used) or be an object with
     "parent", "child" and "passing_score". Raises ValueError naming the file and the problem.
     """
-    import json
-    from pathlib import Path
-
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -303,10 +317,15 @@ class RewardEvaluator:
         return total, info
 
 
-def make_reward(name_or_structure: str | RewardStructure) -> RewardEvaluator:
-    """An evaluator for a registered structure name or a `RewardStructure`."""
+def as_structure(name_or_structure: str | RewardStructure) -> RewardStructure:
+    """The structure itself, or the registered one of that name (unknown names raise, listing the valid ones)."""
     if isinstance(name_or_structure, RewardStructure):
-        return RewardEvaluator(name_or_structure)
+        return name_or_structure
     if isinstance(name_or_structure, str):
-        return RewardEvaluator(get_structure(name_or_structure))
+        return get_structure(name_or_structure)
     raise TypeError(f"expected a structure name or a RewardStructure, got {type(name_or_structure).__name__}")
+
+
+def make_reward(name_or_structure: str | RewardStructure = DEFAULT_STRUCTURE) -> RewardEvaluator:
+    """An evaluator for a registered structure name or a `RewardStructure` (default: the paper's graph)."""
+    return RewardEvaluator(as_structure(name_or_structure))

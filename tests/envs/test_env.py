@@ -37,7 +37,7 @@ def env():
 
 def test_check_env_passes():
     """gymnasium's own env checker accepts the registered env."""
-    e = gym.make(repro.envs.ENV_ID, reward=zero_reward)
+    e = gym.make(repro.ENV_ID, reward=zero_reward)
     check_env(e.unwrapped, skip_render_check=True)
     assert e.action_space.shape == (32,) and e.observation_space.shape == (OBSERVATION_SIZE,)
     e.close()

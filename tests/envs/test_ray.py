@@ -14,7 +14,8 @@ import ray.cloudpickle
 import test_vector  # the same checks as the process backend's (tests/envs is on sys.path under pytest)
 from test_vector import CONFIG, SEED, WINDOW, height_reward, random_actions, single_robot_rollout
 
-from repro.envs.vector import VectorEnv, WorkerError
+from repro.envs.pool import WorkerError
+from repro.envs.vector import VectorEnv
 
 # Ray workers do not see the tests folder; ship the test module's reward functions by value.
 ray.cloudpickle.register_pickle_by_value(test_vector)

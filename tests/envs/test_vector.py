@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
+from repro.envs.pool import WorkerError
 from repro.envs.simulation import SimulationConfig
-from repro.envs.vector import VectorEnv, WorkerError, split_robots, window_seed
+from repro.envs.vector import VectorEnv
+from repro.envs.windows import split_robots, window_seed
 
 SEED = 11
 WINDOW = 4  # control steps per episode window

@@ -6,9 +6,10 @@ import sys
 
 import pytest
 
+from repro.experiments.plan import RunPlan
 from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_preset
 from repro.experiments.registry import EXPERIMENTS, Experiment, Registry
-from repro.experiments.training import RunSpec, rl_games_params
+from repro.experiments.training import rl_games_params
 
 TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp", "untrained"]
 DEPLOYMENT = ["deploy-full", "deploy-no-cpg", "deploy-no-clamp"]
@@ -16,7 +17,7 @@ DEPLOYMENT = ["deploy-full", "deploy-no-cpg", "deploy-no-clamp"]
 
 def test_paper_preset_resolves_to_the_papers_numbers(tmp_path):
     """The paper preset's rl_games config carries the paper's network and hyperparameters, on the CPU."""
-    params = rl_games_params(RunSpec(EXPERIMENTS["full"], PAPER, seed=3, results_dir=tmp_path))
+    params = rl_games_params(RunPlan(EXPERIMENTS["full"], PAPER, seed=3, results_dir=tmp_path))
     config = params["config"]
     assert params["algo"]["name"] == "a2c_continuous"
     assert params["network"]["mlp"]["units"] == [800, 400, 200, 100]
@@ -25,11 +26,11 @@ def test_paper_preset_resolves_to_the_papers_numbers(tmp_path):
     assert config["learning_rate"] == 5e-3
     assert config["gamma"] == 0.99
     assert config["horizon_length"] == 32
-    assert config["env_config"]["env_config"].episode_steps == 3000
+    assert config["env_config"]["plan"].env.episode_steps == 3000
     assert config["num_actors"] % 2048 == 0 and config["num_actors"] * 32 % 65536 == 0
     assert config["max_epochs"] >= 5000 and config["max_epochs"] * 32 * config["num_actors"] > 1.9e9  # ~2e9 steps
     assert (config["device"], config["device_name"], config["torch_compile"]) == ("cpu", "cpu", False)
-    assert params["seed"] == config["env_config"]["seed"] == 3  # one seed feeds rl_games and the robots
+    assert params["seed"] == config["env_config"]["plan"].seed == 3  # one seed feeds rl_games and the robots
 
 
 def test_smaller_presets_change_only_what_must_change():
@@ -72,13 +73,14 @@ def test_registry_holds_every_experiment_of_the_paper():
 
 def test_untrained_runs_training_with_a_zero_fixed_learning_rate(tmp_path):
     """untrained resolves to full's rl_games config except a learning rate of 0 with no schedule."""
-    full = rl_games_params(RunSpec(EXPERIMENTS["full"], CPU, seed=1, results_dir=tmp_path))["config"]
-    untrained = rl_games_params(RunSpec(EXPERIMENTS["untrained"], CPU, seed=1, results_dir=tmp_path))["config"]
+    full = rl_games_params(RunPlan(EXPERIMENTS["full"], CPU, seed=1, results_dir=tmp_path))["config"]
+    untrained = rl_games_params(RunPlan(EXPERIMENTS["untrained"], CPU, seed=1, results_dir=tmp_path))["config"]
     assert (full["learning_rate"], full["lr_schedule"]) == (5e-3, "adaptive")
     assert (untrained["learning_rate"], untrained["lr_schedule"]) == (0.0, None)
     different = {k for k in full if full[k] != untrained[k]}
-    assert different == {"learning_rate", "lr_schedule", "name", "full_experiment_name", "train_dir"}
-    assert full["env_config"]["env_config"] == untrained["env_config"]["env_config"]
+    # env_config holds each run's plan (its experiment is another); the environment it builds is the same
+    assert different == {"learning_rate", "lr_schedule", "name", "full_experiment_name", "train_dir", "env_config"}
+    assert full["env_config"]["plan"].env == untrained["env_config"]["plan"].env
 
 
 def test_registry_refuses_duplicates_and_names_valid_experiments():

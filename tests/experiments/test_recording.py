@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from repro.experiments.recording import EpisodeRecorder, gated_rewards, structure_passing_scores
+from repro.experiments.recording import EpisodeRecorder, gated_rewards
 from repro.results import SKILL_ORDER, RunWriter, load_results
 from repro.rewards.skills import PASSING_SCORES
 from repro.rewards.structures import Edge, RewardEvaluator, RewardStructure, get_structure
@@ -14,10 +14,10 @@ META = {"status": "running", "num_robots": 2, "config": None, "git_commit": None
 
 def test_passing_scores_are_the_structures_own():
     """The graph keeps every default; a custom edge's score is its parent's; a leaf keeps its default."""
-    assert structure_passing_scores("graph") == PASSING_SCORES
+    assert get_structure("graph").passing_scores == PASSING_SCORES
     custom = RewardStructure("squat", ("roll_over",), (Edge("roll_over", "crouch", 0.3), Edge("crouch", "stand", 0.5),
                                                        Edge("crouch", "walk", 0.6)))  # fmt: skip
-    scores = structure_passing_scores(custom)
+    scores = custom.passing_scores
     assert scores == {**PASSING_SCORES, "roll_over": 0.3, "crouch": 0.5}
 
 
@@ -41,7 +41,7 @@ def test_recorder_writes_gated_maxima_and_first_pass_with_the_runs_scores(tmp_pa
     writer = RunWriter(tmp_path, "full-early", "smoke", 0)
     writer.write_run(META)
     steps = 6
-    recorder = EpisodeRecorder(writer, 2, steps, 3, structure_passing_scores(structure), 1, progress=False)
+    recorder = EpisodeRecorder(writer, 2, steps, 3, structure.passing_scores, 1, progress=False)
     roll = np.array([[0.1, 0.3], [0.6, 0.4], [0.55, 0.45], [0.2, 0.49], [0.7, 0.1], [0.1, 0.1]])  # (steps, robots)
     kneel = np.array([[0.9, 0.9], [0.5, 0.9], [0.8, 0.9], [0.4, 0.9], [0.6, 0.9], [0.2, 0.9]])
     terms_seen = []
@@ -65,4 +65,4 @@ def test_recorder_writes_gated_maxima_and_first_pass_with_the_runs_scores(tmp_pa
 def test_graph_scores_match_the_global_defaults():
     """For the paper's graph the run's own scores are the defaults, so passed flags are unchanged for it."""
     graph = get_structure("graph")
-    assert all(structure_passing_scores(graph)[e.parent] == e.passing_score for e in graph.edges)
+    assert all(graph.passing_scores[e.parent] == e.passing_score for e in graph.edges)

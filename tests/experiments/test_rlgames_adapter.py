@@ -1,4 +1,6 @@
-"""The rl_games adapter: registration, torch tensors out, and a few real a2c_continuous epochs."""
+"""The rl_games adapter: registration, the run plan as its only config, torch tensors out, real a2c epochs."""
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -6,16 +8,23 @@ import torch
 from rl_games.common import env_configurations, vecenv
 from rl_games.common.algo_observer import AlgoObserver
 from rl_games.torch_runner import Runner
-from test_vector import height_reward
 
-from repro.envs import rlgames_adapter
-from repro.envs.icub_env import EnvConfig
-from repro.envs.rlgames_adapter import ENV_NAME, RLGAMES_CPU_CONFIG, VECENV_TYPE, env_config_from, make_vector_env
+from repro.experiments import rlgames_adapter
+from repro.experiments.plan import RunPlan
+from repro.experiments.presets import SMOKE
+from repro.experiments.registry import EXPERIMENTS
+from repro.experiments.rlgames_adapter import ENV_NAME, RLGAMES_CPU_CONFIG, VECENV_TYPE, RlGamesVecEnv
 
 ROBOTS = 4
 HORIZON = 8  # control steps per epoch
 EPOCHS = 3
 WINDOW = 12  # control steps per episode window: the second epoch crosses a window end
+PRESET = dataclasses.replace(SMOKE, name="adapter", num_robots=ROBOTS, minibatch_size=ROBOTS * HORIZON, episodes=2,
+                             episode_steps=WINDOW, horizon_length=HORIZON, num_workers=2, settle_steps=3)  # fmt: skip
+
+
+def plan(tmp_path) -> RunPlan:
+    return RunPlan(EXPERIMENTS["full"], PRESET, seed=5, results_dir=tmp_path)
 
 
 class RecordingObserver(AlgoObserver):
@@ -40,12 +49,7 @@ def params(train_dir) -> dict:
     config = {
         "name": "adapter_test",
         "env_name": ENV_NAME,
-        "env_config": {
-            "num_workers": 2,
-            "reward": height_reward,
-            "episode_steps": WINDOW,
-            "simulation": {"settle_steps": 3},
-        },
+        "env_config": {"plan": plan(train_dir)},
         "num_actors": ROBOTS,
         "horizon_length": HORIZON,
         "minibatch_size": ROBOTS * HORIZON,
@@ -97,17 +101,14 @@ def test_registered_with_rl_games():
     assert VECENV_TYPE in vecenv.vecenv_config
 
 
-def test_env_config_from_dicts_and_bad_keys():
-    """EnvConfig is built from an instance or dicts of fields; unknown keys raise and list the valid ones."""
-    config = env_config_from({"episode_steps": 7, "simulation": {"settle_steps": 2}}, {"cpg": False})
-    assert (config.episode_steps, config.simulation.settle_steps, config.cpg) == (7, 2, False)
-    assert env_config_from(EnvConfig(clamp=False)).clamp is False
-    with pytest.raises(ValueError, match="unknown EnvConfig fields.*valid: episode_steps"):
-        env_config_from({"episode_length": 7})
-    with pytest.raises(ValueError, match="unknown SimulationConfig fields.*valid"):
-        env_config_from({"simulation": {"substep": 2}})
-    with pytest.raises(ValueError, match="unknown env_config keys.*valid: num_workers"):
-        make_vector_env(2, num_worker=2)
+def test_the_adapter_takes_a_plan_and_refuses_another_robot_count_or_seed(tmp_path):
+    """The env config is the plan itself; rl_games' robot count (num_actors) and seed must be the plan's."""
+    with pytest.raises(TypeError, match="must be a RunPlan"):
+        RlGamesVecEnv(ENV_NAME, ROBOTS, {"num_workers": 2})
+    with pytest.raises(ValueError, match="3 robots.*the plan has 4"):
+        RlGamesVecEnv(ENV_NAME, 3, plan(tmp_path))
+    with pytest.raises(ValueError, match="seed 6 is not the plan's 5"):
+        RlGamesVecEnv(ENV_NAME, ROBOTS, plan(tmp_path), seed=6)
 
 
 def test_a_few_real_rl_games_epochs(tmp_path):
@@ -123,7 +124,8 @@ def test_a_few_real_rl_games_epochs(tmp_path):
     assert len(observer.infos) == EPOCHS * HORIZON
     first = observer.infos[0]
     assert first["time_outs"].dtype == torch.bool and first["time_outs"].shape == (ROBOTS,)
-    assert first["skill_rewards"]["height"].shape == (ROBOTS,) and first["achievements"]["a->b"].shape == (ROBOTS,)
+    assert first["skill_rewards"]["roll_over"].shape == (ROBOTS,)
+    assert first["achievements"]["roll_over->kneel"].shape == (ROBOTS,)
     windows = [(i["episode_window"], i["window_step"]) for i in observer.infos]
     assert windows[WINDOW - 1] == (0, WINDOW) and windows[WINDOW] == (1, 1)
     at_window_end = [bool(i["time_outs"].all()) for i in observer.infos]

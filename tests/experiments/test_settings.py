@@ -2,9 +2,10 @@
 
 import pytest
 
+from repro.experiments.plan import RunPlan
 from repro.experiments.presets import CPU, parse_setting, with_settings
 from repro.experiments.registry import EXPERIMENTS
-from repro.experiments.training import RunSpec, rl_games_params
+from repro.experiments.training import rl_games_params
 
 
 @pytest.mark.parametrize(
@@ -37,7 +38,7 @@ def test_settings_reach_the_rl_games_params():
     """The initial action noise and the schedule set on the preset are what rl_games is given."""
     settings = dict(parse_setting(CPU, text) for text in ("ppo.sigma_init=-1.0", "ppo.lr_schedule=linear"))
     preset = with_settings(CPU, settings)
-    params = rl_games_params(RunSpec(EXPERIMENTS.get_experiment("full"), preset))
+    params = rl_games_params(RunPlan(EXPERIMENTS.get_experiment("full"), preset))
     assert params["network"]["space"]["continuous"]["sigma_init"]["val"] == -1.0
     assert params["config"]["lr_schedule"] == "linear" and preset.ppo.kl_threshold == CPU.ppo.kl_threshold
 
@@ -46,8 +47,8 @@ def test_the_paper_preset_trains_the_v3_robot_and_a_run_records_its_robot(tmp_pa
     """`paper` simulates the V3 iCub (as the paper does); `--robot` picks another model, renames the preset and is
     recorded in run.json, whence figure titles read it."""
     from repro.cli import main
+    from repro.experiments.plan import env_config
     from repro.experiments.presets import PAPER, SMOKE
-    from repro.experiments.training import env_config
     from repro.plots.stats import scale_label
     from repro.results import RunKey, read_run
 

@@ -9,16 +9,20 @@ from pathlib import Path
 
 import pytest
 
+from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
-from repro.experiments.training import RunSpec, train
+from repro.experiments.training import train
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
+# The CSVs every experiment wrote at smoke, seed 0, at commit a9493c2 (before the run-plan refactor of issue 11):
+# a refactor must leave them byte for byte the same. Regenerate only for a change meant to change results.
+GOLDEN = Path(__file__).resolve().parent / "golden"
 
 
 def smoke(name, results, seed=0, preset=SMOKE):
-    return RunSpec(EXPERIMENTS[name], preset, seed, Path(results))
+    return RunPlan(EXPERIMENTS[name], preset, seed, Path(results))
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +44,16 @@ def check_run(results, name):
     epochs_per_episode = SMOKE.episode_steps // SMOKE.horizon_length
     assert len(loaded.epochs) == expected_episodes * epochs_per_episode * 6
     assert episodes["max_reward"].between(0, 1).all()
+    check_golden(results, name)
+
+
+def check_golden(results, name):
+    """The run's CSVs are byte-identical to the committed ones of the same experiment, preset and seed."""
+    golden = sorted((GOLDEN / name).glob("*.csv"))
+    assert golden, f"no golden CSVs for {name} in {GOLDEN}"
+    for expected in golden:
+        written = results / name / "smoke-seed0" / expected.name
+        assert written.read_bytes() == expected.read_bytes(), f"{written} differs from {expected}"
 
 
 @pytest.mark.parametrize("name", [e.name for e in EXPERIMENTS.training])

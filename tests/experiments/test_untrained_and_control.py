@@ -7,16 +7,17 @@ import pytest
 import torch
 
 from repro.experiments import training
+from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
-from repro.experiments.training import RunSpec, train
+from repro.experiments.training import train
 from repro.results import load_results
 from repro.rewards.skills import PASSING_SCORES
 from repro.rewards.structures import get_structure
 
 
 def smoke(name, results):
-    return RunSpec(EXPERIMENTS[name], SMOKE, 0, Path(results))
+    return RunPlan(EXPERIMENTS[name], SMOKE, 0, Path(results))
 
 
 def checkpoint_model(results, name, episode):
