@@ -23,7 +23,6 @@ import numpy as np
 ROBOT_NAME = "iCubGazeboV2_7"
 HULL_VERTICES = 32  # per collision mesh; ~32 doubled the step rate in the probe with no loss of stability
 PREPARATION_VERSION = "2"  # bump when the preparation changes, so caches are rebuilt
-TRUE_MASS = 33.0617  # kg, the sum of V2_7's <inertial> masses (V3: 52.4671); `urdf_mass` computes it for any model
 
 
 @dataclass(frozen=True)
