@@ -244,8 +244,8 @@ def cmd_run(args) -> int:
     if not plan.experiment.is_deployment:
         from repro.experiments import runs
 
-        print(f"checkpoints in {plan.checkpoint_dir}; rl_games' output, TensorBoard summaries and its own final "
-              f"last_*.pth (unused here) in {runs.log_path(plan.path).parent}", file=sys.stderr)  # fmt: skip
+        print(f"checkpoint in {plan.checkpoint_dir} (a finished run keeps its final policy only); rl_games' output and "
+              f"TensorBoard summaries in {runs.log_path(plan.path).parent}", file=sys.stderr)  # fmt: skip
     return 0
 
 

@@ -22,7 +22,7 @@ from rl_games.common.algo_observer import AlgoObserver
 from rl_games.torch_runner import Runner
 
 from repro.errors import ReproError
-from repro.experiments import runs
+from repro.experiments import checkpoints, runs
 from repro.experiments.plan import RunPlan
 from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder
 from repro.experiments.rlgames_adapter import ENV_NAME  # importing it registers the env with rl_games
@@ -176,7 +176,7 @@ def run_metadata(plan: RunPlan, params: dict, status: str, **extra) -> dict[str,
 
 def latest_checkpoint(plan: RunPlan) -> tuple[int, Path] | None:
     """(episode to start at, checkpoint file) of the newest per-episode checkpoint of a run, if any."""
-    found = sorted(plan.checkpoint_dir.glob("episode*.pth"))
+    found = checkpoints.checkpoints(plan.checkpoint_dir)
     if not found:
         return None
     return int(found[-1].stem.removeprefix("episode")), found[-1]
@@ -224,9 +224,11 @@ class TrainingObserver(AlgoObserver):
         self.ended_in_epoch = None
         self.plan.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         # Written aside, then renamed: a kill never leaves a half-written checkpoint where --resume looks.
-        partial = self.plan.checkpoint_dir / f"partial-episode{next_episode:04d}"  # rl_games appends .pth
+        name = checkpoints.checkpoint_name(next_episode)
+        partial = self.plan.checkpoint_dir / f"partial-{name.removesuffix('.pth')}"  # rl_games appends .pth
         self.algo.save(str(partial))
-        os.replace(f"{partial}.pth", self.plan.checkpoint_dir / f"episode{next_episode:04d}.pth")
+        os.replace(f"{partial}.pth", self.plan.checkpoint_dir / name)
+        checkpoints.keep_newest(self.plan.checkpoint_dir)  # the newest resumes; older ones only cost space
         rate = self.recorder.progress.steps_per_second
         self.plan.writer.update_run(episodes_done=next_episode, steps_per_second=rate)
         seed_everything(episode_seed(self.plan.seed, next_episode))
@@ -322,6 +324,7 @@ def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, prog
         recorder.close()
         _close_env(observer.algo)
     wall = time.perf_counter() - start
+    checkpoints.finish(plan.checkpoint_dir, plan.path)  # the final policy alone: small enough to commit
     return _finish(writer, wall, recorder.progress.steps_per_second)
 
 
