@@ -35,7 +35,7 @@ def runs(tmp_path_factory):
     original = training.TrainingObserver.after_init
 
     def capture(observer, algo):  # the weights before the first rollout
-        initial[observer.spec.experiment.name] = {k: v.clone() for k, v in algo.model.state_dict().items()}
+        initial[observer.plan.experiment.name] = {k: v.clone() for k, v in algo.model.state_dict().items()}
         original(observer, algo)
 
     with pytest.MonkeyPatch.context() as patch:
