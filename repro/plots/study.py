@@ -42,22 +42,19 @@ def _median_best(results: Results, experiment: str, preset: str) -> pd.DataFrame
     """Per (episode, skill): quartiles of the robots' best raw reward and the fraction passing, seeds pooled."""
     rows = results.select(experiment=experiment, preset=preset).episodes
     out = stats.episode_quartiles(rows)[["episode", "skill", "q1", "median", "q3", "robots"]]
-    passing = rows.groupby(["episode", "skill"])["passed"].mean().rename("passing").reset_index()
-    return out.merge(passing, on=["episode", "skill"])
-
-
-def _seeds(results: Results, experiment: str, preset: str) -> list[int]:
-    return sorted(k.seed for k in results.select(experiment=experiment, preset=preset).runs)
+    grouped = rows.groupby(["episode", "skill"])
+    passing = grouped["passed"].mean().rename("passing")
+    seeds = grouped["seed"].agg(lambda s: ",".join(map(str, sorted(set(s))))).rename("seeds")
+    return out.merge(pd.concat([passing, seeds], axis=1).reset_index(), on=["episode", "skill"])
 
 
 def study_rows(results: Results, base: str) -> pd.DataFrame:
     """One row per (variant, episode, skill): the trained quartiles and pass fraction beside the floor's median and
-    pass fraction (the floor's own episode where it has it, else its last), with the seeds behind each."""
+    pass fraction (the floor's own episode where it has it, else its last), with the seeds that have the episode."""
     frames = []
     for preset in study_variants(results, base):
         trained = _median_best(results, TRAINED, preset)
         trained.insert(0, "variant", preset)
-        trained["seeds"] = ",".join(map(str, _seeds(results, TRAINED, preset)))
         floor = floor_preset(results, preset, base)
         trained["floor_preset"] = floor
         trained["floor_median"] = trained["floor_passing"] = float("nan")
@@ -69,8 +66,11 @@ def study_rows(results: Results, base: str) -> pd.DataFrame:
                     continue
                 levels = untrained.loc[row["skill"]]
                 level = levels.loc[row["episode"]] if row["episode"] in levels.index else levels.iloc[-1]
-                trained.loc[i, ["floor_median", "floor_passing"]] = level["median"], level["passing"]
-            trained["floor_seeds"] = ",".join(map(str, _seeds(results, UNTRAINED, floor)))
+                trained.loc[i, ["floor_median", "floor_passing", "floor_seeds"]] = (
+                    level["median"],
+                    level["passing"],
+                    level["seeds"],
+                )
         frames.append(trained)
     return pd.concat(frames, ignore_index=True)
 
@@ -99,7 +99,7 @@ def study_figure(results: Results, base: str) -> Figure:
             if part.empty:
                 continue
             x = part["episode"] + 1  # episodes counted from 1, as the paper counts
-            seeds = part["seeds"].iloc[0]
+            seeds = ",".join(sorted(set(",".join(part["seeds"]).split(",")), key=int))
             label = f"{variant.removeprefix(base).lstrip('-') or 'base'} (seeds {seeds})"
             ax.fill_between(x, part["q1"], part["q3"], color=colours[variant], alpha=BAND_ALPHA, linewidth=0)
             ax.plot(x, part["median"], color=colours[variant], marker="o", label=label, gid=f"study:{variant}")
@@ -135,8 +135,9 @@ def study_markdown(results: Results, base: str) -> str:
     for variant, part in rows.groupby("variant", sort=False):
         kl, std = _diagnostics(results, variant)
         floor = part["floor_preset"].iloc[0]
-        who = f"{part['seeds'].iloc[0]} ({floor}, {part['floor_seeds'].iloc[0]})" if floor else part["seeds"].iloc[0]
         for episode, at in part.groupby("episode"):
+            first = at.iloc[0]
+            who = f"{first['seeds']} ({floor}, {first['floor_seeds']})" if floor else first["seeds"]
             cells = []
             for skill in STUDY_SKILLS:
                 r = at.loc[at["skill"] == skill].iloc[0]
