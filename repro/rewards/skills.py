@@ -39,7 +39,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from repro.envs.state import BODY_NAMES, RobotState
+from repro.envs.state import BODY_NAMES, RobotState, body_axis
 
 SKILL_NAMES = ("roll_over", "kneel", "crouch", "crawl", "stand", "walk")
 
@@ -236,14 +236,6 @@ class Posture:
         return Posture(**{f.name: a.copy() for f, a in zip(fields(Posture), arrays, strict=True)})
 
 
-def chest_axes(state: RobotState) -> tuple[np.ndarray, np.ndarray]:
-    """World directions (N, 3) of the chest's +y (spine) and +z (front) axes, from its quaternion (x, y, z, w)."""
-    x, y, z, w = np.moveaxis(state.body_orientation[:, _BODY["chest"]], -1, 0)
-    spine = np.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
-    front = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
-    return spine, front
-
-
 def forward_direction(state: RobotState) -> np.ndarray:
     """Unit horizontal direction (N, 3) the robot's front faces; the head direction for a robot lying down.
 
@@ -251,7 +243,7 @@ def forward_direction(state: RobotState) -> np.ndarray:
     is the chest normal, face down or on the back it is the head direction. Zero where undefined (the two cancel,
     a robot reclined about 52 deg from vertical).
     """
-    spine, front = chest_axes(state)
+    spine, front = body_axis(state, "chest", 1), body_axis(state, "chest", 2)
     return _forward_of_axes(spine, front)
 
 
@@ -275,7 +267,7 @@ def posture(state: RobotState, body: BodyGeometry | None = None) -> Posture:
     model's geometry, names the knee bodies)."""
     body = body_geometry(state.robot) if body is None else body
     position = state.body_position
-    spine, front = chest_axes(state)
+    spine, front = body_axis(state, "chest", 1), body_axis(state, "chest", 2)
     forward = _forward_of_axes(spine, front)
     thigh, shin = [], []
     for side in ("l", "r"):
@@ -400,60 +392,6 @@ SKILLS_OF_POSTURE: dict[str, Callable[[Posture, BodyGeometry], np.ndarray]] = {
     "stand": stand_of,
     "walk": walk_of,
 }
-
-
-def _of_state(skill: Callable[[Posture, BodyGeometry], np.ndarray], state: RobotState) -> np.ndarray:
-    body = body_geometry(state.robot)
-    return skill(posture(state, body), body)
-
-
-def roll_over(state: RobotState) -> np.ndarray:
-    """Roll from supine to prone (`roll_over_of` of the state's posture)."""
-    return _of_state(roll_over_of, state)
-
-
-def kneel(state: RobotState) -> np.ndarray:
-    """From prone onto hands and knees (`kneel_of` of the state's posture)."""
-    return _of_state(kneel_of, state)
-
-
-def crouch(state: RobotState) -> np.ndarray:
-    """Upright torso, legs forward and close (`crouch_of` of the state's posture)."""
-    return _of_state(crouch_of, state)
-
-
-def crawl(state: RobotState) -> np.ndarray:
-    """Forward on hands and knees (`crawl_of` of the state's posture)."""
-    return _of_state(crawl_of, state)
-
-
-def stand(state: RobotState) -> np.ndarray:
-    """Up on the feet (`stand_of` of the state's posture)."""
-    return _of_state(stand_of, state)
-
-
-def walk(state: RobotState) -> np.ndarray:
-    """Forward on two legs (`walk_of` of the state's posture)."""
-    return _of_state(walk_of, state)
-
-
-class _SkillRegistry(dict):
-    """A dict whose unknown keys raise a KeyError listing the valid skills."""
-
-    def __missing__(self, name):
-        raise KeyError(f"unknown skill {name!r}; valid: {', '.join(SKILL_NAMES)}")
-
-
-SKILLS: dict[str, Callable[[RobotState], np.ndarray]] = _SkillRegistry(
-    roll_over=roll_over, kneel=kneel, crouch=crouch, crawl=crawl, stand=stand, walk=walk
-)
-
-
-def check_skill(name: str) -> str:
-    """Return `name` if it is a skill, else raise a ValueError listing the valid ones."""
-    if name not in SKILL_NAMES:
-        raise ValueError(f"unknown skill {name!r}; valid: {', '.join(SKILL_NAMES)}")
-    return name
 
 
 def skill_rewards_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str, np.ndarray]:

@@ -51,10 +51,10 @@ def test_untrained_weights_never_change_and_start_as_full(runs):
     which is the same seeded initialization full trains from; full's weights do change."""
     folder, initial = runs
     assert initial["untrained"].keys() == initial["full"].keys()
+    final = checkpoint_model(folder, "untrained", 2)  # a finished run keeps its final policy only
     for key, value in initial["untrained"].items():
         assert torch.equal(value, initial["full"][key]), key
-        for episode in (1, 2):
-            assert torch.equal(checkpoint_model(folder, "untrained", episode)[key], value), (key, episode)
+        assert torch.equal(final[key], value), key
     trained = checkpoint_model(folder, "full", 2)
     assert not all(torch.equal(trained[k], v) for k, v in initial["full"].items())
 

@@ -7,7 +7,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from repro.envs.state import RobotState, body_axis
+from repro.envs.state import RobotState
 from repro.rewards import skills as S
 from repro.rewards.skills import Posture, tolerance
 
@@ -215,29 +215,22 @@ def test_vectorized_equals_single_robots(random_state):
         assert getattr(posture, f.name).shape == (7,)
 
 
-def test_chest_axes_match_state_body_axis(random_state):
-    """The chest axes computed from the quaternion equal repro.envs.state.body_axis for the chest's y and z."""
-    state = random_state(50)
-    spine, front = S.chest_axes(state)
-    np.testing.assert_allclose(spine, body_axis(state, "chest", 1), atol=1e-12)
-    np.testing.assert_allclose(front, body_axis(state, "chest", 2), atol=1e-12)
-    forward = S.forward_direction(state)
+def test_forward_direction_is_horizontal_and_unit(random_state):
+    """The forward direction has no vertical part and unit length (random states, none of them degenerate)."""
+    forward = S.forward_direction(random_state(50))
     assert np.all(forward[:, 2] == 0) and np.allclose(np.linalg.norm(forward, axis=1), 1.0)
 
 
-def test_skills_registry_and_names(random_state):
-    """SKILLS holds exactly the six skills in order; unknown names raise listing the valid ones."""
+def test_skill_names_and_functions(random_state):
+    """Six skills in the developmental order, each with a passing score and a posture function; `skill_rewards`
+    of a state equals each skill function of its posture."""
     assert S.SKILL_NAMES == ("roll_over", "kneel", "crouch", "crawl", "stand", "walk")
-    assert tuple(S.SKILLS) == S.SKILL_NAMES == tuple(S.PASSING_SCORES)
+    assert tuple(S.SKILLS_OF_POSTURE) == S.SKILL_NAMES == tuple(S.PASSING_SCORES)
     assert all(0.0 <= score <= 1.0 for score in S.PASSING_SCORES.values())
     state = random_state(3)
-    for name, function in S.SKILLS.items():
-        assert function.__name__ == name
-        np.testing.assert_array_equal(function(state), S.skill_rewards(state)[name])
-    with pytest.raises(KeyError, match="unknown skill 'fly'; valid: roll_over, kneel, crouch, crawl, stand, walk"):
-        S.SKILLS["fly"]
-    with pytest.raises(ValueError, match="unknown skill 'fly'; valid: roll_over, kneel"):
-        S.check_skill("fly")
+    posture, body = S.posture(state), S.body_geometry(state.robot)
+    for name, function in S.SKILLS_OF_POSTURE.items():
+        np.testing.assert_array_equal(function(posture, body), S.skill_rewards(state)[name])
 
 
 def test_posture_of_requires_every_field():
