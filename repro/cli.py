@@ -264,6 +264,12 @@ def cmd_figures(args) -> int:
     from repro.results import load_results
 
     _check_writable(Path(args.out), "figures")
+    if args.study:
+        from repro.plots.study import write_study
+
+        for path in write_study(Path(args.results), Path(args.out), args.study):
+            print(path)
+        return 0
     preset = args.preset or drawable_preset(load_results(args.results))
 
     def log(line: str) -> None:
@@ -349,6 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
     figures.add_argument("--preset", help="draw this preset's runs (default: the largest preset with a complete "
                          "episode, e.g. cpu-episodes6)")  # fmt: skip
     figures.add_argument("--prune", action="store_true", help="remove figures the results no longer draw")
+    figures.add_argument("--study", metavar="BASE", help="draw only the learning study of preset BASE and its "
+                         "--set/--robot variants (study_BASE.png, .md) against their untrained floors")  # fmt: skip
     figures.set_defaults(func=cmd_figures)
 
     render = commands.add_parser("render", help="play a checkpoint headless: filmstrip PNG and GIF")

@@ -9,11 +9,14 @@ each row uses. Robots of every seed are pooled, as everywhere in the figures.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pandas as pd
 from matplotlib.figure import Figure
 
 from repro.plots import SKILL_LABELS, stats
-from repro.results import Results, ResultsError
+from repro.results import Results, ResultsError, load_results
 
 TRAINED = "full"
 UNTRAINED = "untrained"
@@ -147,3 +150,14 @@ def study_markdown(results: Results, base: str) -> str:
                 cells.append(f"{r['median']:.2f} ({r['passing']:.0%}) / {floor_cell}")
             lines.append(f"| {variant} | {who} | {episode + 1} | " + " | ".join(cells) + f" | {kl:.2f} | {std:.2f} |")
     return "\n".join(lines) + "\n"
+
+
+def write_study(results_dir: str | os.PathLike, out_dir: str | os.PathLike, base: str) -> list[Path]:
+    """Draw the study of `base`'s variants into `out_dir` (`STUDY_FILE`, `STUDY_TABLE_FILE`); returns the files."""
+    results = load_results(results_dir)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figure, table = out / STUDY_FILE.format(base=base), out / STUDY_TABLE_FILE.format(base=base)
+    study_figure(results, base).savefig(figure, dpi=120)
+    table.write_text(study_markdown(results, base), encoding="utf-8")
+    return [figure, table]
