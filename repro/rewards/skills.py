@@ -53,8 +53,6 @@ SUPINE_FACING_UP = 1.0  # chest normal . up lying on the back (the pose before r
 UPRIGHT_FACING_UP = 0.0  # chest normal . up with the spine vertical
 THIGH_FORWARD_MIN = np.sin(np.pi / 4)  # legs are "brought forward" when the thighs are >= 45 deg ahead of vertical
 SHIN_UP_MIN = np.cos(np.pi / 4)  # feet under the knees: shins within 45 deg of vertical
-
-
 STAND_HEIGHT_FRACTION = 0.9  # the pelvis is "up" at >= 90% of its standing height (knees a little bent)
 HANDS_KNEES_HEIGHT_TOLERANCE = 0.15  # fraction either side of the hands-and-knees heights
 KNEES_CLOSE_HIP_WIDTHS = 1.5  # knees are "close" when no more than this many hip widths apart

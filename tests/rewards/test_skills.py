@@ -7,6 +7,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
+from repro.envs.robots import ROBOTS
 from repro.envs.state import RobotState
 from repro.rewards import skills as S
 from repro.rewards.skills import Posture, tolerance
@@ -251,3 +252,4 @@ def test_geometry_is_the_robot_models():
     assert S.stand_of(low, v2)[0] > S.stand_of(low, v3)[0] + 0.1
     with pytest.raises(KeyError, match="no body geometry for robot 'icub-v9'; valid: icub-v2_7, icub-v3"):
         S.body_geometry("icub-v9")
+    assert set(S.BODY_GEOMETRY) == set(ROBOTS)  # every model a run can choose has its geometry
