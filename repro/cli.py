@@ -303,7 +303,7 @@ def cmd_render(args) -> int:
     preset = PRESETS[args.preset] if args.preset else preset
     seed = seed if args.seed is None else args.seed
     for path in render_policy(checkpoint, experiment, preset, Path(args.out), steps=args.steps, seed=seed,
-                              stochastic=args.stochastic):  # fmt: skip
+                              stochastic=args.stochastic, best_of=args.best_of):  # fmt: skip
         print(path)
     return 0
 
@@ -367,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--steps", type=count(1), default=None, help="control steps to play (default: one episode)")
     render.add_argument("--seed", type=count(0), default=None, help="default: the checkpoint's run's seed")
     render.add_argument("--stochastic", action="store_true", help="sample actions as in training (default: mean)")
+    render.add_argument("--best-of", type=count(1), default=1, metavar="N",
+                        help="play the robots of N seeds from --seed and draw the one that gets furthest")  # fmt: skip
     render.set_defaults(func=cmd_render)
 
     commands.add_parser("bench", help="simulation throughput vs the naive PyBullet baseline", add_help=False)

@@ -18,6 +18,7 @@ from repro.rewards.structures import Edge, RewardStructure, make_reward
 
 GIF_EVERY = 6  # control steps between GIF frames (10 frames per simulated second)
 GIF_FPS = 10
+GIF_SHRINK = 2  # GIF frames are the filmstrip's at half the width and height
 
 
 def run_of_checkpoint(checkpoint: Path) -> tuple[Experiment, Preset, int] | None:
@@ -72,11 +73,65 @@ def check_checkpoint(checkpoint: Path) -> None:
         raise CheckpointError(f"{checkpoint} is not an rl_games checkpoint (it holds no 'model' weights)")
 
 
+@dataclasses.dataclass
+class Played:
+    """One robot's episode: the seed, the skills it passed (in order) and the step of each first pass, its best
+    reward per skill, and (when rendered) the filmstrip moments and the GIF frames."""
+
+    seed: int
+    passes: dict[str, int]
+    best: dict[str, float]
+    moments: list[tuple[str, int, np.ndarray]]
+    frames: list[np.ndarray]
+
+    @property
+    def score(self) -> tuple[int, float]:
+        """Skills passed, then the sum of the best rewards: how far this robot got."""
+        return len(self.passes), sum(self.best.values())
+
+
+def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool) -> Played:
+    """Play one episode of one robot from the start pose of `seed`; frames only if `render`."""
+    from repro.envs.icub_env import ICubDevelopEnv
+
+    torch.manual_seed(seed)  # sampled actions replay with the same seed, rendered or not
+    env = ICubDevelopEnv(plan.env, reward=make_reward(plan.reward), render_mode="rgb_array" if render else None)
+    passing_scores = plan.passing_scores  # the run's own structure's, as `passed` in results
+    obs, _ = env.reset(seed=seed)
+    played = Played(seed, {}, {s: 0.0 for s in passing_scores}, [], [])
+    if render:
+        frame = env.render()
+        played.frames.append(frame[::GIF_SHRINK, ::GIF_SHRINK])
+        played.moments.append(("start", 0, frame))
+    for step in range(1, steps + 1):
+        with torch.no_grad():
+            action = player.get_action(torch.from_numpy(obs[None]), is_deterministic=not stochastic)
+        obs, _, terminated, truncated, info = env.step(np.clip(action.numpy().reshape(-1), -1, 1))
+        rewards = info.get("skill_rewards", {})
+        for skill, value in rewards.items():
+            played.best[skill] = max(played.best.get(skill, 0.0), float(value))
+        newly = [s for s, r in rewards.items() if s not in played.passes and r >= passing_scores[s]]
+        for skill in newly:
+            played.passes[skill] = step
+        if render and (newly or step % GIF_EVERY == 0):
+            frame = env.render()
+            played.frames.append(frame[::GIF_SHRINK, ::GIF_SHRINK])  # the GIF at a size a README can carry
+            played.moments += [(skill, step, frame) for skill in newly]
+        if terminated or truncated:
+            break
+    env.close()
+    return played
+
+
 def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_dir: Path,
-                  steps: int | None = None, seed: int = 0, stochastic: bool = False) -> list[Path]:  # fmt: skip
+                  steps: int | None = None, seed: int = 0, stochastic: bool = False,
+                  best_of: int = 1) -> list[Path]:  # fmt: skip
     """Play `checkpoint` for one robot in `experiment`'s environment; write `learned_actions.png` and `.gif`.
 
-    The policy's mean action by default; `stochastic` samples actions as during training.
+    The policy's mean action by default; `stochastic` samples actions as during training. With `best_of` N, the
+    robots of seeds `seed` .. `seed + N - 1` are played first without rendering, and the one that got furthest
+    (most skills passed, then the largest sum of best rewards) is replayed and drawn: the same episode, since a
+    seed fixes its start pose and its action noise.
     """
     import imageio.v3 as iio
     import matplotlib
@@ -89,7 +144,6 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     check_checkpoint(checkpoint)
     # PyBullet prints its build time when it loads, rl_games the network it builds and the file it reads.
     with quiet_output(Path(os.devnull)):
-        from repro.envs.icub_env import ICubDevelopEnv
         from repro.experiments.evaluation import load_policy
         from repro.experiments.plan import RunPlan
 
@@ -100,44 +154,32 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
             reason = str(error).strip().splitlines()[0]
             raise CheckpointError(f"{checkpoint} does not fit the network of preset {preset.name!r} (pass the "
                                   f"--preset it was trained at): {reason}") from None  # fmt: skip
-    torch.manual_seed(seed)  # sampled actions replay with the same seed
-    env = ICubDevelopEnv(plan.env, reward=make_reward(plan.reward), render_mode="rgb_array")
-    passing_scores = plan.passing_scores  # the run's own structure's, as `passed` in results
     steps = steps or plan.episode_steps
-    obs, _ = env.reset(seed=seed)
-    moments = [("start", 0, env.render())]
-    passed: set[str] = set()
-    frames = [moments[0][2]]
-    for step in range(1, steps + 1):
-        with torch.no_grad():
-            action = player.get_action(torch.from_numpy(obs[None]), is_deterministic=not stochastic)
-        obs, _, terminated, truncated, info = env.step(np.clip(action.numpy().reshape(-1), -1, 1))
-        newly = [s for s, r in info.get("skill_rewards", {}).items() if s not in passed and r >= passing_scores[s]]
-        if newly or step % GIF_EVERY == 0:
-            frame = env.render()
-            frames.append(frame)
-            for skill in newly:
-                passed.add(skill)
-                moments.append((skill, step, frame))
-        if terminated or truncated:
-            break
-    env.close()
+    seeds = range(seed, seed + best_of)
+    chosen = seed
+    if best_of > 1:
+        chosen = max((_play(player, plan, s, steps, stochastic, render=False) for s in seeds),
+                     key=lambda played: played.score).seed  # fmt: skip
+    played = _play(player, plan, chosen, steps, stochastic, render=True)
 
     out_dir.mkdir(parents=True, exist_ok=True)
     strip = out_dir / "learned_actions.png"
-    figure, axes = plt.subplots(1, len(moments), figsize=(2.4 * len(moments), 2.4), squeeze=False)
+    moments = played.moments
+    figure, axes = plt.subplots(1, len(moments), figsize=(4.0 * len(moments), 3.4), squeeze=False)
     for ax, (label, step, frame) in zip(axes[0], moments, strict=True):
         ax.imshow(frame)
-        ax.set_title(f"{label.replace('_', ' ')}\nstep {step} ({step / 60:.1f} s)", fontsize=8)
+        ax.set_title(f"{label.replace('_', ' ')}: step {step} ({step / 60:.1f} s)", fontsize=10)
         ax.axis("off")
-    missing = [s for s in passing_scores if s not in passed]
+    missing = [s for s in plan.passing_scores if s not in played.passes]
     note = f"; not reached: {', '.join(missing)}" if missing else ""
     actions = "sampled actions" if stochastic else "mean actions"
     trained = f"{checkpoint.parent.parent.name}/{checkpoint.name}"  # <preset>-seed<S>/episode<K>.pth
-    figure.suptitle(f"{experiment.name}, checkpoint {trained}, 1 robot, {actions}: first pass of each skill{note}",
-                    fontsize=9)  # fmt: skip
+    robot = f"the robot of seed {chosen}" + (f", the furthest of {best_of} (seeds {seeds[0]}-{seeds[-1]})"
+                                             if best_of > 1 else "")  # fmt: skip
+    figure.suptitle(f"{experiment.name}, checkpoint {trained}, {robot}, {actions}: the first pass of each "
+                    f"skill{note}", fontsize=10)  # fmt: skip
     figure.savefig(strip, dpi=100, bbox_inches="tight")
     plt.close(figure)
     gif = out_dir / "learned_actions.gif"
-    iio.imwrite(gif, np.stack(frames), duration=1000 / GIF_FPS, loop=0)
+    iio.imwrite(gif, np.stack(played.frames), duration=1000 / GIF_FPS, loop=0)
     return [strip, gif]

@@ -25,3 +25,23 @@ def test_render_writes_a_filmstrip_and_a_gif(tmp_path):
     assert frames.shape[0] >= 3  # the start and one frame every GIF_EVERY steps
     first = frames[0][..., :3].astype(float)
     assert first.std() > 5 and not np.all(first == first[0, 0])
+
+
+def test_best_of_replays_the_furthest_robot_exactly(tmp_path):
+    """A seed fixes a robot's episode: played without and with rendering it passes the same skills at the same
+    steps with the same best rewards, so `best_of` can pick unrendered and draw the replay; frames are large."""
+    from repro.envs.render import FRAME_SIZE
+    from repro.experiments.evaluation import load_policy
+    from repro.experiments.rendering import _play
+
+    preset = dataclasses.replace(SMOKE, episodes=1)
+    plan = RunPlan(EXPERIMENTS["full"], preset, seed=0, results_dir=tmp_path / "results")
+    train(plan, progress=False)
+    checkpoint = plan.checkpoint_dir / "episode0001.pth"
+    player = load_policy(plan, checkpoint)
+    quiet = _play(player, plan, 3, 20, stochastic=True, render=False)
+    drawn = _play(player, plan, 3, 20, stochastic=True, render=True)
+    assert (quiet.passes, quiet.best) == (drawn.passes, drawn.best) and not quiet.frames
+    assert drawn.moments[0][2].shape == (FRAME_SIZE[1], FRAME_SIZE[0], 3)
+    strip, gif = render_policy(checkpoint, EXPERIMENTS["full"], preset, tmp_path / "out", steps=12, best_of=2)
+    assert strip.is_file() and gif.is_file()
