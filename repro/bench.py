@@ -18,7 +18,6 @@ of wall time in a short training at the `cpu` preset, and peak memory per robot 
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import json
@@ -33,6 +32,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from repro.rewards.structures import DEFAULT_STRUCTURE, make_reward
 
 TIMED_SECONDS = 5.0  # s of stepping per measured case
 QUICK_SECONDS = 0.4  # s per case with --quick (a test of the bench, not a measurement)
@@ -168,19 +169,18 @@ def measure_naive(seconds: float, self_collision: bool = False, seed: int = 0) -
     return result
 
 
-def measure_single(seconds: float, reward_name: str = "graph", seed: int = 0) -> dict[str, Any]:
+def measure_single(seconds: float, seed: int = 0) -> dict[str, Any]:
     """(b): rates of `ICubDevelopEnv.step`, and where one contact-heavy step's time goes (ms)."""
     from repro.envs.icub_env import ICubDevelopEnv
-    from repro.rewards.structures import make_reward
 
-    env = ICubDevelopEnv(bench_env_config(), reward=make_reward(reward_name))
+    env = ICubDevelopEnv(bench_env_config(), reward=make_reward(DEFAULT_STRUCTURE))
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     rates = {case: _timed(env.step, _case_actions(case, (32,), rng), seconds) for case in CASES}
     env.reset(seed=seed)
     breakdown = step_breakdown(env.batch, lambda: np.zeros((1, 32)), seconds)
     env.close()
-    return {"rates": rates, "reward": reward_name, "breakdown_ms": breakdown}
+    return {"rates": rates, "reward": DEFAULT_STRUCTURE, "breakdown_ms": breakdown}
 
 
 def step_breakdown(batch, actions: Callable[[], np.ndarray], seconds: float) -> dict[str, float]:
@@ -199,9 +199,8 @@ def measure_batch(robots: int, seconds: float, seed: int = 0) -> dict[str, Any]:
     from gymnasium.utils import seeding
 
     from repro.envs.batch import RobotBatch
-    from repro.rewards.structures import make_reward
 
-    batch = RobotBatch(robots, bench_env_config(), make_reward("graph"))
+    batch = RobotBatch(robots, bench_env_config(), make_reward(DEFAULT_STRUCTURE))
     batch.reset(range(robots), [seeding.np_random(seed + i)[0] for i in range(robots)])
     rng = np.random.default_rng(seed)
     breakdown = step_breakdown(batch, _case_actions("random", (robots, 32), rng), seconds)
@@ -231,9 +230,9 @@ def measure_vector(workers: int, robots: int, seconds: float, transport: str = "
     """
     from repro.envs.vector import VectorEnv
 
-    reward = "graph"
     rng = np.random.default_rng(seed)
-    with VectorEnv(robots, workers, bench_env_config(), reward=reward, seed=seed, transport=transport) as env:
+    config = bench_env_config()
+    with VectorEnv(robots, workers, config, reward=DEFAULT_STRUCTURE, seed=seed, transport=transport) as env:
         env.reset()
         pids = env.worker_pids
         rates, utilization = {}, {}
@@ -252,26 +251,61 @@ def measure_vector(workers: int, robots: int, seconds: float, transport: str = "
             "memory_per_robot_mb": sum(peaks) / robots}  # fmt: skip
 
 
-class _EpochTimer:
-    """An rl_games observer that keeps each epoch's (env step, rollout, update, total) seconds."""
+BENCH_ENV_NAME = "repro_icub_timed"  # the adapter with its step timed, registered with rl_games like the adapter
+BENCH_VECENV_TYPE = "REPRO_ICUB_TIMED"
 
-    def __init__(self):
-        from rl_games.common.algo_observer import AlgoObserver
 
-        self.observer = AlgoObserver()
-        self.observer.after_init = self.after_init
-        self.epochs: list[tuple[float, float, float, float]] = []
+def _timed_vec_env_type():
+    """The rl_games adapter whose `step` also adds up its own wall time (s): the env side of an epoch, timed around
+    the real call rl_games makes. Registered under its own env name through rl_games' registries (no patch)."""
+    from rl_games.common import env_configurations, vecenv
 
-    def after_init(self, algo):
-        train_epoch = algo.train_epoch
+    from repro.experiments.rlgames_adapter import ENV_NAME, RlGamesVecEnv
 
-        def timed_epoch():
-            result = train_epoch()
-            self.epochs.append(tuple(float(x) for x in result[:4]))
-            return result
+    class TimedVecEnv(RlGamesVecEnv):
+        step_seconds = 0.0
 
-        algo.train_epoch = timed_epoch
-        self.algo = algo
+        def step(self, actions):
+            start = time.perf_counter()
+            out = super().step(actions)
+            self.step_seconds += time.perf_counter() - start
+            return out
+
+    vecenv.register(BENCH_VECENV_TYPE, TimedVecEnv)
+    creator = env_configurations.configurations[ENV_NAME]["env_creator"]  # players only; the same as the adapter's
+    env_configurations.register(BENCH_ENV_NAME, {"vecenv_type": BENCH_VECENV_TYPE, "env_creator": creator})
+    return TimedVecEnv
+
+
+def _epoch_timer():
+    """An rl_games observer keeping each epoch's (env step, update, total) seconds from its hooks.
+
+    Total: the difference of rl_games' running `total_time` (its own per-epoch time) at `after_print_stats`; env
+    step: the timed adapter's seconds over the epoch; update: from `after_steps` (rollout done, dataset prepared) to
+    the epoch's `after_print_stats`.
+    """
+    from rl_games.common.algo_observer import AlgoObserver
+
+    class EpochTimer(AlgoObserver):
+        def __init__(self):
+            super().__init__()
+            self.epochs: list[tuple[float, float, float]] = []
+            self.algo = None
+            self._total = self._env = self._rollout_done = 0.0
+
+        def after_init(self, algo):
+            self.algo = algo
+
+        def after_steps(self):
+            self._rollout_done = time.perf_counter()
+
+        def after_print_stats(self, frame, epoch_num, total_time):
+            env = self.algo.vec_env.step_seconds
+            update = time.perf_counter() - self._rollout_done
+            self.epochs.append((env - self._env, update, total_time - self._total))
+            self._total, self._env = total_time, env
+
+    return EpochTimer()
 
 
 def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOCHS) -> dict[str, Any]:
@@ -284,20 +318,19 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     from repro.experiments.training import rl_games_params
 
     preset = CPU.with_overrides(num_robots=robots, num_workers=workers)
-    timer = _EpochTimer()
+    _timed_vec_env_type()
+    timer = _epoch_timer()
     with tempfile.TemporaryDirectory() as folder:
         plan = RunPlan(EXPERIMENTS.get_experiment("full"), preset, seed=0, results_dir=Path(folder))
         params = rl_games_params(plan)
-        params["config"].update(max_epochs=epochs, train_dir=folder)
-        runner = Runner(algo_observer=timer.observer)
+        params["config"].update(max_epochs=epochs, train_dir=folder, env_name=BENCH_ENV_NAME)
+        runner = Runner(algo_observer=timer)
         with contextlib.redirect_stdout(io.StringIO()):  # rl_games prints its config and every epoch
             runner.load({"params": params})
             runner.run({"train": True, "play": False, "checkpoint": None, "sigma": None})
         timer.algo.vec_env.close()
     counted = timer.epochs[1:] or timer.epochs  # the first epoch carries one-time setup
-    env_s = sum(e[0] for e in counted)
-    update_s = sum(e[2] for e in counted)
-    total_s = sum(e[3] for e in counted)
+    env_s, update_s, total_s = (sum(column) for column in zip(*counted, strict=True))
     robot_steps = preset.num_robots * preset.horizon_length * len(counted)
     return {"preset": preset.name, "robots": preset.num_robots, "workers": workers, "units": list(preset.units),
             "horizon_length": preset.horizon_length, "minibatch_size": preset.minibatch_size,
@@ -454,39 +487,31 @@ def _memory_model(results: dict[str, Any]) -> str:
     return f"; a worker process {model['per_worker_process']:.0f} MB + {model['per_robot']:.0f} MB per robot"
 
 
-def main(argv: list[str] | None = None) -> int:
-    """`repro bench`: measure, print the table, optionally write the JSON. Returns the exit status."""
-    from repro.envs.pool import available_cores
+def main(workers: int, robots: int | None = None, seconds: float = TIMED_SECONDS, quick: bool = False,
+         json_path: Path | None = None) -> int:  # fmt: skip
+    """`repro bench` (its options are the CLI's): measure, print the table, optionally write the JSON.
 
-    parser = argparse.ArgumentParser(prog="repro bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", type=Path, metavar="PATH", help="also write every figure to this JSON file")
-    parser.add_argument("--seconds", type=float, default=TIMED_SECONDS, help="timed seconds per case (default 5)")
-    parser.add_argument("--workers", type=int, default=max(2, available_cores()),
-                        help="workers of the parallel vector env row (default: cores, at least 2)")  # fmt: skip
-    parser.add_argument("--robots", type=int, default=None, help="robots in the vector env rows (default 2 x workers)")
-    parser.add_argument("--quick", action="store_true", help="a fast smoke run (figures are not measurements)")
-    args = parser.parse_args(argv)
-    if not args.seconds > 0:
-        parser.error(f"--seconds must be positive, got {args.seconds}")
-    if args.workers < 1:
-        parser.error(f"--workers must be at least 1, got {args.workers}")
-    robots = args.robots if args.robots is not None else 2 * args.workers
-    if robots < args.workers:
-        parser.error(f"--robots ({robots}) must be at least --workers ({args.workers})")
-    seconds = QUICK_SECONDS if args.quick else args.seconds
-    learner_robots = QUICK_LEARNER_ROBOTS if args.quick else None
-    learner_epochs = QUICK_LEARNER_EPOCHS if args.quick else LEARNER_EPOCHS
-    batch_robots = QUICK_BATCH_ROBOTS if args.quick else BATCH_ROBOTS
-    print(f"repro bench: {seconds:g} s per case, {args.workers} workers, {robots} robots", flush=True)
-    results = run(seconds, args.workers, robots, learner_robots, learner_epochs, batch_robots)
-    results["quick"] = args.quick
-    print(format_table(results, args.workers, robots))
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"wrote {args.json}")
+    Args:
+        workers: Workers of the parallel vector env row.
+        robots: Robots in the vector env rows (default 2 x workers; at least `workers`).
+        seconds: Timed seconds per case.
+        quick: A fast smoke run (short cases, a small learner run): a test of the bench, not a measurement.
+        json_path: Also write every figure to this JSON file.
+
+    Returns:
+        The exit status.
+    """
+    robots = 2 * workers if robots is None else robots
+    seconds = QUICK_SECONDS if quick else seconds
+    learner_robots = QUICK_LEARNER_ROBOTS if quick else None
+    learner_epochs = QUICK_LEARNER_EPOCHS if quick else LEARNER_EPOCHS
+    batch_robots = QUICK_BATCH_ROBOTS if quick else BATCH_ROBOTS
+    print(f"repro bench: {seconds:g} s per case, {workers} workers, {robots} robots", flush=True)
+    results = run(seconds, workers, robots, learner_robots, learner_epochs, batch_robots)
+    results["quick"] = quick
+    print(format_table(results, workers, robots))
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {json_path}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

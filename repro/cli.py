@@ -11,6 +11,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from repro import bench
 from repro.envs.pool import available_cores
 from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
@@ -49,6 +50,17 @@ def count(minimum: int):
 
     parse.__name__ = "integer"  # argparse names the type in its messages
     return parse
+
+
+def positive(text: str) -> float:
+    """An argparse type: a number above 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
 
 
 def _preset(args) -> Preset:
@@ -308,10 +320,10 @@ def cmd_render(args) -> int:
     return 0
 
 
-def cmd_bench(argv: list[str]) -> int:
-    from repro.bench import main as bench_main
-
-    return bench_main(argv)
+def cmd_bench(args) -> int:
+    if args.robots is not None and args.robots < args.workers:
+        raise UsageError(f"--robots ({args.robots}) must be at least --workers ({args.workers})")
+    return bench.main(args.workers, args.robots, args.seconds, args.quick, args.json)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -371,7 +383,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help="play the robots of N seeds from --seed and draw the one that gets furthest")  # fmt: skip
     render.set_defaults(func=cmd_render)
 
-    commands.add_parser("bench", help="simulation throughput vs the naive PyBullet baseline", add_help=False)
+    timing = commands.add_parser("bench", help="simulation throughput vs the naive PyBullet baseline, one run",
+                                 description=bench.__doc__.split("\n\n")[0])  # fmt: skip
+    timing.add_argument("--json", type=Path, metavar="PATH", help="also write every figure to this JSON file")
+    timing.add_argument("--seconds", type=positive, default=bench.TIMED_SECONDS,
+                        help=f"timed seconds per case (default {bench.TIMED_SECONDS:g})")  # fmt: skip
+    timing.add_argument("--workers", type=count(1), default=max(2, available_cores()),
+                        help="workers of the parallel vector env row (default: cores, at least 2)")  # fmt: skip
+    timing.add_argument("--robots", type=count(1), help="robots in the vector env rows (default 2 x workers)")
+    timing.add_argument("--quick", action="store_true", help="a fast smoke run (figures are not measurements)")
+    timing.set_defaults(func=cmd_bench)
     return parser
 
 
@@ -397,8 +418,6 @@ def _user_error(error: BaseException) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["bench"]:
-        return cmd_bench(argv[1:])
     args = build_parser().parse_args(argv)
     where = f"repro {args.command}"
     try:

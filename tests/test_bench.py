@@ -5,13 +5,13 @@ import math
 
 import pytest
 
-from repro import bench
+from repro import bench, cli
 
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     path = tmp_path_factory.mktemp("bench") / "bench.json"
-    assert bench.main(["--quick", "--workers", "2", "--robots", "2", "--json", str(path)]) == 0
+    assert cli.main(["bench", "--quick", "--workers", "2", "--robots", "2", "--json", str(path)]) == 0
     return json.loads(path.read_text())
 
 
@@ -57,11 +57,35 @@ def test_memory_and_breakdown_are_plausible(quick_run):
     assert quick_run["batch"]["robots"] == 2 and quick_run["batch"]["breakdown_ms"]["physics"] > 0
 
 
-@pytest.mark.parametrize(
-    "argv, message", [(["--seconds", "0"], "--seconds"), (["--workers", "2", "--robots", "1"], "--robots")]
-)
+def test_learner_times_are_parts_of_the_epoch(quick_run):
+    """The learner run's env time (the timed adapter's) and update time are each a part of rl_games' own epoch
+    total, and the learner share is what the env time leaves of it."""
+    learner = quick_run["learner"]
+    assert 0 < learner["env_step_s"] < learner["total_s"] and 0 < learner["update_s"] < learner["total_s"]
+    assert learner["env_step_s"] + learner["update_s"] < learner["total_s"]
+    assert learner["learner_share"] == pytest.approx(1 - learner["env_step_s"] / learner["total_s"])
+
+
+@pytest.mark.parametrize("argv, message", [(["--seconds", "0"], "--seconds"), (["--seconds", "x"], "--seconds"),
+                                           (["--workers", "2", "--robots", "1"], "--robots")])  # fmt: skip
 def test_bad_arguments_are_refused(argv, message, capsys):
-    """Bad options exit with a usage error naming the option."""
+    """Bad options end with a usage error (exit status 2) naming the option, before anything is measured."""
+    try:
+        status = cli.main(["bench", *argv])
+    except SystemExit as stop:
+        status = stop.code
+    assert status == 2
+    err = capsys.readouterr().err
+    assert err.startswith("repro bench:") and message in err
+
+
+def test_bench_is_a_subcommand_of_the_one_parser(capsys):
+    """`repro --help` lists bench, and `repro bench --help` is the CLI parser's (its options, no separate one)."""
     with pytest.raises(SystemExit):
-        bench.main(argv)
-    assert message in capsys.readouterr().err
+        cli.main(["--help"])
+    assert "bench" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        cli.main(["bench", "--help"])
+    out = capsys.readouterr().out
+    assert out.startswith("usage: repro bench") and all(f"--{o}" in out for o in ("json", "seconds", "workers",
+                                                                                   "robots", "quick"))  # fmt: skip
