@@ -83,14 +83,31 @@ class EpisodeRecorder:
     def done(self) -> bool:
         return self.episode >= self.episodes
 
-    def record(self, skill_rewards: Mapping[str, np.ndarray], reward_terms: Mapping[str, np.ndarray]) -> int | None:
+    def record(self, skill_rewards: Mapping[str, np.ndarray], reward_terms: Mapping[str, np.ndarray],
+               episode: int | None = None, window_step: int | None = None) -> int | None:  # fmt: skip
         """Add one control step: raw skill rewards (skill -> (N,)) and the reward evaluator's terms (term -> (N,)).
+
+        Args:
+            skill_rewards: Raw skill reward per skill, (N,) each.
+            reward_terms: The reward evaluator's terms, (N,) each.
+            episode: The vector env's window counter for this step (its info's "episode"; rl_games' infos name it
+                "episode_window"); with `window_step`, it places the step. Without them the recorder counts.
+            window_step: Control steps taken in that window, this one included (the info's "window_step").
 
         Returns:
             The episode that just ended, if any.
+
+        Raises:
+            ValueError: The counters are not those of the step after the last one recorded (a step was lost or
+                repeated, or the recorder follows another env).
         """
+        if episode is None or window_step is None:  # a caller that does not pass the env's counters: count
+            episode, window_step = self.episode, self.window_step + 1
         if self.done:
             return None  # rl_games finishes its last epoch past the final episode: not part of the run
+        if (int(episode), int(window_step)) != (self.episode, self.window_step + 1):
+            raise ValueError(f"step {window_step} of episode window {episode} came after step {self.window_step} of "
+                             f"window {self.episode}: a step was lost or repeated")  # fmt: skip
         missing = [s for s in self.skills if s not in skill_rewards]
         if missing:
             raise KeyError(f"step info lacks skill rewards {missing}; it has {sorted(skill_rewards)}")
@@ -99,7 +116,7 @@ class EpisodeRecorder:
         self.episode_gated = np.maximum(self.episode_gated, gated_rewards(reward_terms, self.skills, self.num_robots))
         self.epoch_sum += values
         self.epoch_count += 1
-        self.window_step += 1
+        self.window_step = int(window_step)
         newly = (values >= self.passing_scores) & (self.first_pass == 0)
         self.first_pass[newly] = self.window_step  # control steps into the episode, as the env's window_step
         self.best = np.maximum(self.best, values.max(axis=0))

@@ -66,3 +66,45 @@ def test_graph_scores_match_the_global_defaults():
     """For the paper's graph the run's own scores are the defaults, so passed flags are unchanged for it."""
     graph = get_structure("graph")
     assert all(graph.passing_scores[e.parent] == e.passing_score for e in graph.edges)
+
+
+def _scripted_run(tmp_path, name, counters: bool, start_episode: int = 1):
+    """Two episodes of 4 steps (epochs of 3) from a resumed episode, recorded with or without the env's counters."""
+    writer = RunWriter(tmp_path, name, "smoke", 0)
+    writer.write_run(META)
+    steps, episodes = 4, start_episode + 2
+    recorder = EpisodeRecorder(writer, 2, steps, 3, PASSING_SCORES, episodes, start_episode, progress=False)
+    rng = np.random.default_rng(3)
+    ended = []
+    for episode in range(start_episode, episodes + 1):  # one window past the end, as rl_games' last epoch runs on
+        for window_step in range(1, steps + 1):
+            rewards = {s: rng.uniform(0, 1, 2) for s in SKILL_ORDER}
+            where = {"episode": episode, "window_step": window_step} if counters else {}
+            ended.append(recorder.record(rewards, {"roll_over": rewards["roll_over"]}, **where))
+    recorder.close()
+    return load_results(tmp_path).select(experiment=name), [e for e in ended if e is not None]
+
+
+def test_recorder_reads_the_env_window_counters(tmp_path):
+    """Given the vector env's "episode" and "window_step", the recorder writes the rows it writes by counting, ends
+    the same episodes (a resumed run's included) and ignores the steps past the last episode."""
+    read, ended_read = _scripted_run(tmp_path, "read", counters=True)
+    counted, ended_counted = _scripted_run(tmp_path, "counted", counters=False)
+    assert ended_read == ended_counted == [1, 2]
+    for frame in ("episodes", "epochs"):
+        a, b = (getattr(r, frame).drop(columns="experiment").reset_index(drop=True) for r in (read, counted))
+        assert not a.empty and a.equals(b)
+    assert sorted(set(read.epochs["epoch"])) == [0, 1] and sorted(set(read.episodes["episode"])) == [1, 2]
+
+
+@pytest.mark.parametrize("episode, window_step", [(0, 3), (0, 1), (1, 1)])  # skipped, repeated, other window
+def test_recorder_refuses_a_lost_or_repeated_step(tmp_path, episode, window_step):
+    """A step whose counters are not those after the last recorded one (skipped, repeated, another window) raises:
+    rows would mix windows or miscount epochs."""
+    writer = RunWriter(tmp_path, "full", "smoke", 0)
+    writer.write_run(META)
+    recorder = EpisodeRecorder(writer, 2, 4, 3, PASSING_SCORES, 2, progress=False)
+    rewards = {s: np.zeros(2) for s in SKILL_ORDER}
+    recorder.record(rewards, {}, episode=0, window_step=1)
+    with pytest.raises(ValueError, match="a step was lost or repeated"):
+        recorder.record(rewards, {}, episode=episode, window_step=window_step)
