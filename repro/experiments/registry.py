@@ -1,12 +1,13 @@
-"""The named experiments: the paper's method, each ablation and the deployment tests. Import-light (no simulator)."""
+"""The named experiments: the paper's method, each ablation, the controls and the deployment tests.
+
+Import-light: the reward structures' names (numpy, no simulator, no torch), so the CLI and the figures read it.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from repro.rewards.structures import RewardStructure
+from repro.rewards.structures import DEFAULT_STRUCTURE, RewardStructure
 
 
 @dataclass(frozen=True)
@@ -20,7 +21,7 @@ class Experiment:
     name: str
     summary: str  # one line: what it changes
     tags: tuple[str, ...]
-    reward: str | RewardStructure = "graph"  # a structure name from repro.rewards.structures, or a structure
+    reward: str | RewardStructure = DEFAULT_STRUCTURE  # a structure name from repro.rewards.structures, or one
     ego_centric: bool = True
     cpg: bool = True
     clamp: bool = True
@@ -74,6 +75,8 @@ for _experiment in (
     Experiment("no-clamp", "full torque from the first step (no action clamping)", ("ablation",), clamp=False),
     Experiment("untrained", "the initial policy played with training's action sampling and no updates (the floor)",
                ("control",), updates=False),  # fmt: skip
+    Experiment("untrained-no-clamp", "untrained, with full torque from the first step (the no-clamp ablation's floor)",
+               ("control",), clamp=False, updates=False),  # fmt: skip
     Experiment("deploy-full", "the trained full policy deployed with nothing removed (the deployment control)",
                ("deploy", "control"), evaluates="full"),  # fmt: skip
     Experiment("deploy-no-cpg", "the trained full policy deployed with the CPG signals removed", ("deploy",),

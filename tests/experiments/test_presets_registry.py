@@ -11,7 +11,8 @@ from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_pr
 from repro.experiments.registry import EXPERIMENTS, Experiment, Registry
 from repro.experiments.training import rl_games_params
 
-TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp", "untrained"]
+TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp", "untrained",
+            "untrained-no-clamp"]  # fmt: skip
 DEPLOYMENT = ["deploy-full", "deploy-no-cpg", "deploy-no-clamp"]
 
 
@@ -66,7 +67,7 @@ def test_registry_holds_every_experiment_of_the_paper():
     assert [e.name for e in EXPERIMENTS.deployment] == DEPLOYMENT
     assert all(e.evaluates == "full" for e in EXPERIMENTS.deployment)
     assert [e.name for e in EXPERIMENTS.tagged("reward-structure")] == ["single", "sum", "linear", "tree"]
-    assert [e.name for e in EXPERIMENTS.tagged("control")] == ["untrained", "deploy-full"]
+    assert [e.name for e in EXPERIMENTS.tagged("control")] == ["untrained", "untrained-no-clamp", "deploy-full"]
     full, control = EXPERIMENTS["full"], EXPERIMENTS["deploy-full"]
     assert (control.ego_centric, control.cpg, control.clamp, control.reward) == (True, True, True, full.reward)
 
@@ -81,6 +82,15 @@ def test_untrained_runs_training_with_a_zero_fixed_learning_rate(tmp_path):
     # env_config holds each run's plan (its experiment is another); the environment it builds is the same
     assert different == {"learning_rate", "lr_schedule", "name", "full_experiment_name", "train_dir", "env_config"}
     assert full["env_config"]["plan"].env == untrained["env_config"]["plan"].env
+
+
+def test_untrained_no_clamp_is_untrained_without_the_clamp(tmp_path):
+    """untrained-no-clamp plays untrained's policy and rl_games config in no-clamp's environment: only the clamp
+    differs from untrained, so the two measure the clamp's effect on the floor."""
+    untrained, unclamped, no_clamp = (EXPERIMENTS[n] for n in ("untrained", "untrained-no-clamp", "no-clamp"))
+    assert dataclasses.replace(unclamped, name="untrained", summary=untrained.summary, clamp=True) == untrained
+    plans = {n: RunPlan(EXPERIMENTS[n], CPU, seed=1, results_dir=tmp_path) for n in ("untrained-no-clamp", "no-clamp")}
+    assert plans["untrained-no-clamp"].env == plans["no-clamp"].env and not no_clamp.clamp
 
 
 def test_registry_refuses_duplicates_and_names_valid_experiments():
