@@ -20,11 +20,13 @@ LAYERS = (
     ("rewards", ("repro.rewards", "repro.rewards.*")),
     ("env", ("repro.envs.*",)),
     ("results", ("repro.results",)),
+    ("registry", ("repro.experiments.registry",)),
     ("experiments", ("repro.experiments", "repro.experiments.*", "repro.bench")),
     ("plots", ("repro.plots", "repro.plots.*")),
     ("cli", ("repro.cli",)),
 )
-# Layer -> the layers it may import (besides its own). Results and plots read files: never the env or training.
+# Layer -> the layers it may import (besides its own). Results and plots read files: never the env or training;
+# the plots read which experiments there are from the registry (names, tags, switches, summaries), the one home.
 ALLOWED = {
     "base": set(),
     "state": {"base"},
@@ -32,9 +34,10 @@ ALLOWED = {
     "rewards": {"base", "state"},
     "env": {"base", "state", "simulation", "rewards"},
     "results": {"base"},
-    "experiments": {"base", "state", "simulation", "rewards", "env", "results"},
-    "plots": {"base", "results", "rewards"},
-    "cli": {"base", "state", "simulation", "rewards", "env", "results", "experiments", "plots"},
+    "registry": {"base", "rewards"},
+    "experiments": {"base", "state", "simulation", "rewards", "env", "results", "registry"},
+    "plots": {"base", "results", "rewards", "registry"},
+    "cli": {"base", "state", "simulation", "rewards", "env", "results", "registry", "experiments", "plots"},
 }
 
 

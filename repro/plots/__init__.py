@@ -1,7 +1,10 @@
-"""Figures drawn from results/ alone: never imports the simulator, the trainer or the experiment registry.
+"""Figures drawn from results/ alone: never imports the simulator, the env, torch or the trainer.
 
-The experiment groupings below mirror the registry's fixed names (repro.experiments), repeated here so that
-drawing figures stays import-light; `repro.plots.figures.main` draws every figure it has data for.
+Which experiments a figure groups (the structure ablations, the deployment tests, the untrained controls and which
+floor each training figure draws) and their titles come from the experiment registry, the one home of that idea:
+`repro.experiments.registry` is import-light (the reward structures' names and numpy, nothing that simulates or
+trains), unlike `repro.experiments` as a whole. Colours are the figures' own. `repro.plots.figures.main` draws
+every figure it has data for.
 """
 
 from __future__ import annotations
@@ -10,30 +13,40 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from repro.experiments.registry import EXPERIMENTS, Experiment
 from repro.results import SKILL_ORDER
 
 if TYPE_CHECKING:
     from repro.results import Results
 
-TRAINING_EXPERIMENTS = ("full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp")
-STRUCTURE_ABLATIONS = ("single", "sum", "linear", "tree")  # drawn against "full" on shared axes
-DEPLOYMENT_EXPERIMENTS = ("deploy-no-cpg", "deploy-no-clamp")  # evaluated from a trained "full" checkpoint
-REFERENCE_EXPERIMENT = "full"
+REFERENCE_EXPERIMENT = EXPERIMENTS.tagged("method")[0].name  # full: what the ablations and deployments compare to
+TRAINING_EXPERIMENTS = tuple(e.name for e in EXPERIMENTS.training if e.updates)  # the method and its ablations
+UNTRAINED_EXPERIMENTS = tuple(e.name for e in EXPERIMENTS.training if not e.updates)  # the floors (tag control)
+STRUCTURE_ABLATIONS = tuple(e.name for e in EXPERIMENTS.tagged("reward-structure"))  # drawn against full
+DEPLOY_CONTROL = next(e.name for e in EXPERIMENTS.deployment if "control" in e.tags)  # the ratios' denominator
+DEPLOYMENT_EXPERIMENTS = tuple(e.name for e in EXPERIMENTS.deployment if e.name != DEPLOY_CONTROL)
 PRESET_PREFERENCE = ("paper", "cpu", "smoke")  # the preset drawn when none is named: the first one with results
 
-# What each experiment changes relative to the full method, in the paper's words; used in figure titles.
-EXPERIMENT_TITLES = {
-    "full": "graph reward, ego-centric representation, CPG signal and action clamping",
-    "single": "single reward for the final goal",
-    "sum": "sum of all skill rewards",
-    "linear": "linear list reward (roll over, kneel, crouch, crawl, stand, walk)",
-    "tree": "tree-structured reward",
-    "no-ego": "without ego-centric representation (world frame)",
-    "no-cpg": "without CPG signal",
-    "no-clamp": "without action clamping",
-    "deploy-no-cpg": "trained full model, CPG signal removed at deployment",
-    "deploy-no-clamp": "trained full model, action clamping removed at deployment",
-}
+# What each experiment changes relative to the full method: the registry's summary; used in figure titles.
+EXPERIMENT_TITLES = {e.name: e.summary for e in EXPERIMENTS.values()}
+
+
+def _switches(experiment: Experiment) -> tuple[bool, bool, bool]:
+    return experiment.ego_centric, experiment.cpg, experiment.clamp
+
+
+def floor_experiment(experiment: str) -> str | None:
+    """The untrained control a training figure draws as its floor: the one played in the experiment's environment
+    (its ego-centric, CPG and clamp switches: `untrained-no-clamp` for `no-clamp`), else the one in the method's
+    environment (`untrained`; also for a user's own experiment). None for an untrained control itself."""
+    if experiment in UNTRAINED_EXPERIMENTS:
+        return None
+    controls = [EXPERIMENTS[n] for n in UNTRAINED_EXPERIMENTS]
+    own = EXPERIMENTS.get(experiment, EXPERIMENTS[REFERENCE_EXPERIMENT])
+    same = [c.name for c in controls if _switches(c) == _switches(own)]
+    method = [c.name for c in controls if _switches(c) == _switches(EXPERIMENTS[REFERENCE_EXPERIMENT])]
+    return (same or method or [None])[0]
+
 
 SKILL_LABELS = {skill: skill.replace("_", " ") for skill in SKILL_ORDER}
 
@@ -55,6 +68,9 @@ EXPERIMENT_COLOURS = {
     "no-ego": "#1f77b4",
     "no-cpg": "#2ca02c",
     "no-clamp": "#d62728",
+    "untrained": "#7f7f7f",
+    "untrained-no-clamp": "#ff9896",
+    "deploy-full": "#000000",
     "deploy-no-cpg": "#2ca02c",
     "deploy-no-clamp": "#d62728",
 }
@@ -91,6 +107,7 @@ def stale_figures(out_dir: Path, written: Iterable[Path]) -> list[Path]:
 
 __all__ = [
     "DEPLOYMENT_EXPERIMENTS",
+    "DEPLOY_CONTROL",
     "DRAWN_FROM_RESULTS",
     "EXPERIMENT_COLOURS",
     "EXPERIMENT_TITLES",
@@ -100,6 +117,8 @@ __all__ = [
     "SKILL_LABELS",
     "STRUCTURE_ABLATIONS",
     "TRAINING_EXPERIMENTS",
+    "UNTRAINED_EXPERIMENTS",
     "drawable_preset",
+    "floor_experiment",
     "stale_figures",
 ]

@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from repro.plots import (
+    DEPLOY_CONTROL,
     DEPLOYMENT_EXPERIMENTS,
     EXPERIMENT_COLOURS,
     EXPERIMENT_TITLES,
@@ -28,6 +29,8 @@ from repro.plots import (
     SKILL_LABELS,
     STRUCTURE_ABLATIONS,
     TRAINING_EXPERIMENTS,
+    UNTRAINED_EXPERIMENTS,
+    floor_experiment,
     stats,
 )
 from repro.results import SKILL_ORDER, Results, ResultsError, RunKey, load_results
@@ -61,19 +64,11 @@ ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
 DIAGNOSTICS_FILE = "diagnostics_{experiment}_seed{seed}.png"
 
-# The two controls (registry: tag "control"), kept here beside the groupings imported from repro.plots.
-UNTRAINED = "untrained"  # the initial policy played with no updates: the floor of every training figure
-DEPLOY_CONTROL = "deploy-full"  # the trained policy deployed with nothing removed: the ratios' denominator
-TRAINING = tuple(dict.fromkeys([*TRAINING_EXPERIMENTS, UNTRAINED]))
-DEPLOYMENTS = tuple(dict.fromkeys([DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS]))
-TITLES = {
-    UNTRAINED: "the initial policy, sampled actions, no updates (the floor)",
-    DEPLOY_CONTROL: "trained full model deployed with nothing removed (the control)",
-    **EXPERIMENT_TITLES,
-}
-COLOURS = {UNTRAINED: "#7f7f7f", DEPLOY_CONTROL: "#000000", **EXPERIMENT_COLOURS}
+UNTRAINED = floor_experiment(REFERENCE_EXPERIMENT)  # the method's floor: the initial policy played with no updates
+TRAINING = (*TRAINING_EXPERIMENTS, *UNTRAINED_EXPERIMENTS)  # the registry's order: legends and tables read the same
+DEPLOYMENTS = (DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS)
 FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.1, "alpha": 0.9}
-FLOOR_LABEL = "untrained median (floor)"
+FLOOR_LABEL = "{floor} median (floor)"  # the floor's experiment, e.g. untrained
 
 
 def _axes(ax: Axes | None) -> Axes:
@@ -86,12 +81,14 @@ def _no_data(ax: Axes, message: str) -> Axes:
 
 
 def _floor(ax: Axes, levels: pd.Series | None) -> None:
-    """The untrained floor: one dashed horizontal line per skill (gid `floor:<skill>`) and one legend entry."""
+    """The untrained floor: one dashed horizontal line per skill (gid `floor:<skill>`) and one legend entry naming
+    the floor's experiment (the Series' name, as `untrained_floor` sets it; else `untrained`)."""
     if levels is None or levels.empty:
         return
     for skill, level in levels.items():
         ax.axhline(level, color=SKILL_COLOURS[skill], gid=f"floor:{skill}", label="_nolegend_", **FLOOR_STYLE)
-    ax.plot([], [], color="0.3", label=FLOOR_LABEL, gid="floor", **FLOOR_STYLE)
+    name = levels.name if levels.name in UNTRAINED_EXPERIMENTS else UNTRAINED
+    ax.plot([], [], color="0.3", label=FLOOR_LABEL.format(floor=name), gid="floor", **FLOOR_STYLE)
 
 
 def _curve(ax: Axes, x, rows: pd.DataFrame, colour: str, label: str, gid: str) -> None:
@@ -110,7 +107,8 @@ def plot_max_reward(data: pd.DataFrame, ax: Axes | None = None, episodes: tuple[
         data: `stats.episode_quartiles` rows of one experiment (raw or gated).
         ax: Axes to draw on (a new one when None).
         episodes: Inclusive (first, last) episode window; all episodes when None.
-        floor: The untrained experiment's level per skill (`stats.floor_levels`), drawn dashed; none when None.
+        floor: The floor's level per skill (`untrained_floor`; its name, the floor's experiment, is in the
+            legend), drawn dashed; none when None.
         ylabel: The y-axis label (says raw or gated).
         empty: What the panel says without rows.
 
@@ -128,7 +126,7 @@ def plot_progression(data: pd.DataFrame, ax: Axes | None = None, epochs: tuple[i
         data: `stats.epoch_progression` rows (one episode of one run).
         ax: Axes to draw on (a new one when None).
         epochs: Inclusive (first, last) epoch window; all epochs when None.
-        floor: The untrained experiment's typical epoch median per skill, drawn dashed; none when None.
+        floor: The floor's typical epoch median per skill (`untrained_floor`), drawn dashed; none when None.
 
     Returns:
         The Axes.
@@ -142,7 +140,7 @@ def plot_pass_fraction(data: pd.DataFrame, ax: Axes | None = None, floor: pd.Ser
     Args:
         data: `stats.pass_fractions` rows of one experiment.
         ax: Axes to draw on (a new one when None).
-        floor: The untrained experiment's pass fraction per skill; none when None.
+        floor: The floor's pass fraction per skill (`untrained_floor`); none when None.
 
     Returns:
         The Axes.
@@ -204,7 +202,7 @@ def plot_skill_comparison(data: pd.DataFrame, ax: Axes | None = None, skill: str
     rows = data.loc[data["skill"] == skill]
     for experiment in _experiment_order(rows["experiment"]):
         curve = rows.loc[rows["experiment"] == experiment].sort_values("episode")
-        colour = COLOURS.get(experiment, "0.5")
+        colour = EXPERIMENT_COLOURS.get(experiment, "0.5")
         _curve(ax, curve["episode"].to_numpy(), curve, colour, experiment, experiment)
     if rows.empty:
         _no_data(ax, "no complete episode yet")
@@ -233,7 +231,7 @@ def plot_deployment_ratio(data: Mapping[str, pd.DataFrame], ax: Axes | None = No
     for i, name in enumerate(names):
         ratio = data[name]["ratio"].reindex(SKILL_ORDER).to_numpy(dtype=float)
         offset = positions + (i - (len(names) - 1) / 2) * width
-        ax.bar(offset, ratio, width, color=COLOURS.get(name, "0.5"), label=name, gid=name)
+        ax.bar(offset, ratio, width, color=EXPERIMENT_COLOURS.get(name, "0.5"), label=name, gid=name)
         for x, value in zip(offset, ratio, strict=True):
             if not np.isfinite(value):
                 ax.text(x, 0.02, "n/a", ha="center", va="bottom", fontsize=7, rotation=90, color="0.4")
@@ -256,23 +254,25 @@ def _legend(fig: Figure, ax: Axes) -> None:
 
 
 def untrained_floor(results: Results, experiment: str) -> dict[str, pd.Series] | None:
-    """The untrained experiment's levels at the presets `experiment` has runs at, or None (no such run, or it is
-    the untrained experiment itself).
+    """The levels of `experiment`'s floor (`repro.plots.floor_experiment`: `untrained`, or `untrained-no-clamp` for
+    `no-clamp`) at the presets `experiment` has runs at, or None (no such run, or `experiment` is a floor itself).
 
     Returns:
-        Series by skill for `max_reward`, `max_gated` and `passed` (episode rows) and `median` (epoch rows).
+        Series by skill, named after the floor's experiment, for `max_reward`, `max_gated` and `passed` (episode
+        rows) and `median` (epoch rows).
     """
     presets = {k.preset for k in results.runs if k.experiment == experiment}
-    if experiment == UNTRAINED or not presets:
+    name = floor_experiment(experiment)
+    if name is None or not presets:
         return None
-    floor = results.select(experiment=UNTRAINED)
+    floor = results.select(experiment=name)
     episodes = floor.episodes.loc[floor.episodes["preset"].isin(presets)]
     epochs = floor.epochs.loc[floor.epochs["preset"].isin(presets)]
     if episodes.empty and epochs.empty:
         return None
     levels = {v: stats.floor_levels(episodes, v) for v in ("max_reward", "max_gated", "passed")}
     levels["median"] = stats.floor_levels(epochs, "median")
-    return levels
+    return {v: series.rename(name) for v, series in levels.items()}
 
 
 def training_figure(results: Results, experiment: str) -> Figure:
@@ -281,8 +281,9 @@ def training_figure(results: Results, experiment: str) -> Figure:
     (a) maximum raw reward per episode over all episodes; (b) reward progression within the best episode, per
     epoch; (c) (a) for episodes 0-10; (d) (b) magnified around the stand-up; (e) maximum gated reward per episode
     (what each skill earned under the reward structure: advanced skills only once a preceding one passed, as the
-    paper's curves show); (f) fraction of robots passing each skill per episode. Where an `untrained` run exists
-    at the same preset its median is drawn dashed in every panel: a skill is learned only above that floor.
+    paper's curves show); (f) fraction of robots passing each skill per episode. Where the experiment's floor (an
+    untrained control, `repro.plots.floor_experiment`: `untrained-no-clamp` for `no-clamp`, else `untrained`) has a
+    run at the same preset, its median is drawn dashed in every panel: a skill is learned only above that floor.
 
     Args:
         results: Results of one preset (see `main`); other experiments are ignored.
@@ -330,12 +331,12 @@ def training_figure(results: Results, experiment: str) -> Figure:
     ax_e.set_title("(e) Maximum gated reward over all episodes")
     plot_pass_fraction(stats.pass_fractions(data.episodes), ax_f, floor=floor.get("passed"))
     ax_f.set_title("(f) Fraction of robots passing each skill")
-    title = TITLES.get(experiment, experiment)
+    title = EXPERIMENT_TITLES.get(experiment, experiment)
     notes = ["shaded: first to third quartile"]
     if floor:
-        notes.append("dashed: untrained median (floor)")
-    elif experiment != UNTRAINED:
-        notes.append("no untrained floor at this preset")
+        notes.append(f"dashed: {FLOOR_LABEL.format(floor=floor_experiment(experiment))}")
+    elif floor_experiment(experiment) is not None:
+        notes.append(f"no {floor_experiment(experiment)} floor at this preset")
     if stale:
         notes.append(f"seed(s) {','.join(map(str, stale))}: old episodes.csv (no gated rewards, no pass steps)")
     fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(data.runs)}; {'; '.join(notes)}")

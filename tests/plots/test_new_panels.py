@@ -8,10 +8,12 @@ import shutil
 import numpy as np
 import pandas as pd
 import pytest
+from results_fixture import fake_run
 from test_figures import assert_curves, floor_by_skill, lines_by_gid, quartiles_by_episode, raw
 
-from repro.plots import figures
-from repro.results import LEGACY_EPISODE_COLUMNS, SKILL_ORDER, Results, load_results
+from repro.experiments.registry import EXPERIMENTS
+from repro.plots import EXPERIMENT_COLOURS, figures, floor_experiment
+from repro.results import LEGACY_EPISODE_COLUMNS, SKILL_ORDER, Results, RunWriter, load_results
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +45,7 @@ def test_gated_and_pass_panels_with_their_floors(results_dir, results):
     assert floor_by_skill(ax_b) == pytest.approx({s: epoch_floor[s] for s in SKILL_ORDER})
     assert "dashed: untrained median (floor)" in fig.get_suptitle()
     labels = fig.legends[0].get_texts()
-    assert [t.get_text() for t in labels][-1] == figures.FLOOR_LABEL
+    assert [t.get_text() for t in labels][-1] == figures.FLOOR_LABEL.format(floor="untrained")
 
 
 def test_no_floor_without_an_untrained_run_or_for_itself(results):
@@ -58,6 +60,38 @@ def test_no_floor_without_an_untrained_run_or_for_itself(results):
     assert not any(floor_by_skill(ax) for ax in fig.axes)
     assert "no untrained floor at this preset" in fig.get_suptitle()
     assert "No `untrained` run" in figures.skill_acquisition_markdown(without)
+
+
+def test_each_training_experiment_has_the_floor_of_its_environment():
+    """no-clamp's floor is untrained-no-clamp (played without the clamp too); every other training experiment's,
+    and a user's own experiment's, is untrained; an untrained control has none. Every experiment has a colour."""
+    floors = {e.name: floor_experiment(e.name) for e in EXPERIMENTS.training}
+    assert floors.pop("no-clamp") == "untrained-no-clamp"
+    assert floors.pop("untrained") is None and floors.pop("untrained-no-clamp") is None
+    assert set(floors.values()) == {"untrained"} and floor_experiment("full-mygraph") == "untrained"
+    assert set(EXPERIMENTS) <= set(EXPERIMENT_COLOURS)
+
+
+def test_no_clamp_figure_draws_the_unclamped_floor(tmp_path):
+    """With both untrained controls at the preset, no-clamp's figure draws untrained-no-clamp's median and names it,
+    full's draws untrained's; without untrained-no-clamp, no-clamp's title says that floor is missing."""
+    rng = np.random.default_rng(5)
+    for name in ("full", "no-clamp", "untrained", "untrained-no-clamp"):
+        fake_run(RunWriter(tmp_path, name, "smoke", 0), rng, episodes=2, robots=5, epochs=3)
+    results = load_results(tmp_path)
+    for name, floor in (("no-clamp", "untrained-no-clamp"), ("full", "untrained")):
+        fig = figures.training_figure(results, name)
+        levels = raw(tmp_path, floor, "episodes.csv").groupby("skill")["max_reward"].median()
+        assert floor_by_skill(fig.axes[0]) == pytest.approx({s: levels[s] for s in SKILL_ORDER})
+        assert f"dashed: {floor} median (floor)" in fig.get_suptitle()
+        assert [t.get_text() for t in fig.legends[0].get_texts()][-1] == f"{floor} median (floor)"
+    keep = results.episodes["experiment"] != "untrained-no-clamp"
+    runs = {k: v for k, v in results.runs.items() if k.experiment != "untrained-no-clamp"}
+    without = Results(results.episodes.loc[keep], results.epochs.loc[results.epochs["experiment"] !=
+                      "untrained-no-clamp"], runs, results.root)  # fmt: skip
+    fig = figures.training_figure(without, "no-clamp")
+    assert not any(floor_by_skill(ax) for ax in fig.axes)
+    assert "no untrained-no-clamp floor at this preset" in fig.get_suptitle()
 
 
 def table(text: str) -> dict[str, list[str]]:
