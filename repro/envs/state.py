@@ -8,8 +8,9 @@ import numpy as np
 
 from repro.envs.joints import JOINT_NAMES
 
-# Bodies after PyBullet merges fixed links: the root, then the child link of each revolute joint in URDF order.
-# Filled by the simulation from the loaded model; rewards look bodies up by name through `RobotState.body`.
+# The state's body slots, fixed and named as V2_7's bodies after PyBullet merges fixed links: the root, then the
+# child link of each revolute joint in `JOINT_NAMES` order. Each robot model says which of its own bodies fills each
+# slot (`repro.envs.robots.Robot.body_names`); rewards look bodies up by name through `RobotState.body`.
 BODY_NAMES: tuple[str, ...] = (
     "root_link",
     "l_hip_1", "l_hip_2", "l_upper_leg", "l_lower_leg", "l_ankle_1", "l_ankle_2",

@@ -33,7 +33,9 @@ class EpisodeRecorder:
     """Turns each control step's raw skill rewards and reward terms into result rows as episodes and epochs complete.
 
     Episodes are synchronized windows of `episode_steps` steps; an epoch is `horizon` steps of a window (the last
-    one shorter when the window is not a multiple of it). Rows are written when their epoch or episode completes.
+    one shorter when the window is not a multiple of it). Which window and step a step is, is the vector env's own
+    count (`record(..., episode, window_step)`), checked against the steps recorded. Rows are written when their
+    epoch or episode completes.
     `passing_scores` are the run's own (its reward structure's `passing_scores`): they decide `passed` and the first
     pass. `for_plan` takes all of these from a run plan.
     """
