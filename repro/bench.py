@@ -255,9 +255,9 @@ BENCH_ENV_NAME = "repro_icub_timed"  # the adapter with its step timed, register
 BENCH_VECENV_TYPE = "REPRO_ICUB_TIMED"
 
 
-def _timed_vec_env_type():
-    """The rl_games adapter whose `step` also adds up its own wall time (s): the env side of an epoch, timed around
-    the real call rl_games makes. Registered under its own env name through rl_games' registries (no patch)."""
+def _register_timed_env() -> None:
+    """Register env `BENCH_ENV_NAME`: the rl_games adapter whose `step` also adds up its own wall time (s), the env
+    side of an epoch timed around the real call rl_games makes; through rl_games' own registries (no patch)."""
     from rl_games.common import env_configurations, vecenv
 
     from repro.experiments.rlgames_adapter import ENV_NAME, RlGamesVecEnv
@@ -274,7 +274,6 @@ def _timed_vec_env_type():
     vecenv.register(BENCH_VECENV_TYPE, TimedVecEnv)
     creator = env_configurations.configurations[ENV_NAME]["env_creator"]  # players only; the same as the adapter's
     env_configurations.register(BENCH_ENV_NAME, {"vecenv_type": BENCH_VECENV_TYPE, "env_creator": creator})
-    return TimedVecEnv
 
 
 def _epoch_timer():
@@ -318,7 +317,7 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     from repro.experiments.training import rl_games_params
 
     preset = CPU.with_overrides(num_robots=robots, num_workers=workers)
-    _timed_vec_env_type()
+    _register_timed_env()
     timer = _epoch_timer()
     with tempfile.TemporaryDirectory() as folder:
         plan = RunPlan(EXPERIMENTS.get_experiment("full"), preset, seed=0, results_dir=Path(folder))
