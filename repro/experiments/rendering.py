@@ -19,6 +19,7 @@ from repro.rewards.structures import Edge, RewardStructure, make_reward
 GIF_EVERY = 6  # control steps between GIF frames (10 frames per simulated second)
 GIF_FPS = 10
 GIF_SHRINK = 2  # GIF frames are the filmstrip's at half the width and height
+STRIP_COLUMNS = 4  # filmstrip frames per row
 
 
 def run_of_checkpoint(checkpoint: Path) -> tuple[Experiment, Preset, int] | None:
@@ -103,6 +104,7 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool) -
         frame = env.render()
         played.frames.append(frame[::GIF_SHRINK, ::GIF_SHRINK])
         played.moments.append(("start", 0, frame))
+    quarters = {steps * k // 4: f"{25 * k}% of the episode" for k in range(1, 5)} if render else {}
     for step in range(1, steps + 1):
         with torch.no_grad():
             action = player.get_action(torch.from_numpy(obs[None]), is_deterministic=not stochastic)
@@ -113,10 +115,12 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool) -
         newly = [s for s, r in rewards.items() if s not in played.passes and r >= passing_scores[s]]
         for skill in newly:
             played.passes[skill] = step
-        if render and (newly or step % GIF_EVERY == 0):
+        if render and (newly or step % GIF_EVERY == 0 or step in quarters):
             frame = env.render()
             played.frames.append(frame[::GIF_SHRINK, ::GIF_SHRINK])  # the GIF at a size a README can carry
             played.moments += [(skill, step, frame) for skill in newly]
+            if step in quarters:  # the motion between passes, and all there is when nothing passes
+                played.moments.append((quarters[step], step, frame))
         if terminated or truncated:
             break
     env.close()
@@ -126,7 +130,8 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool) -
 def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_dir: Path,
                   steps: int | None = None, seed: int = 0, stochastic: bool = False,
                   best_of: int = 1) -> list[Path]:  # fmt: skip
-    """Play `checkpoint` for one robot in `experiment`'s environment; write `learned_actions.png` and `.gif`.
+    """Play `checkpoint` for one robot in `experiment`'s environment; write `learned_actions.png` (the start, the
+    first pass of each skill and every quarter of the episode) and `.gif`.
 
     The policy's mean action by default; `stochastic` samples actions as during training. With `best_of` N, the
     robots of seeds `seed` .. `seed + N - 1` are played first without rendering, and the one that got furthest
@@ -164,20 +169,23 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
 
     out_dir.mkdir(parents=True, exist_ok=True)
     strip = out_dir / "learned_actions.png"
-    moments = played.moments
-    figure, axes = plt.subplots(1, len(moments), figsize=(4.0 * len(moments), 3.4), squeeze=False)
-    for ax, (label, step, frame) in zip(axes[0], moments, strict=True):
+    moments = sorted(played.moments, key=lambda moment: moment[1])
+    columns = min(STRIP_COLUMNS, len(moments))
+    rows = -(-len(moments) // columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(4.0 * columns, 3.3 * rows), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, (label, step, frame) in zip(axes.flat, moments, strict=False):
         ax.imshow(frame)
         ax.set_title(f"{label.replace('_', ' ')}: step {step} ({step / 60:.1f} s)", fontsize=10)
-        ax.axis("off")
     missing = [s for s in plan.passing_scores if s not in played.passes]
     note = f"; not reached: {', '.join(missing)}" if missing else ""
     actions = "sampled actions" if stochastic else "mean actions"
     trained = f"{checkpoint.parent.parent.name}/{checkpoint.name}"  # <preset>-seed<S>/episode<K>.pth
     robot = f"the robot of seed {chosen}" + (f", the furthest of {best_of} (seeds {seeds[0]}-{seeds[-1]})"
                                              if best_of > 1 else "")  # fmt: skip
-    figure.suptitle(f"{experiment.name}, checkpoint {trained}, {robot}, {actions}: the first pass of each "
-                    f"skill{note}", fontsize=10)  # fmt: skip
+    figure.suptitle(f"{experiment.name}, checkpoint {trained}, {robot}, {actions}: each quarter of the "
+                    f"episode and the first pass of each skill{note}", fontsize=10)  # fmt: skip
     figure.savefig(strip, dpi=100, bbox_inches="tight")
     plt.close(figure)
     gif = out_dir / "learned_actions.gif"
