@@ -70,7 +70,7 @@ def evaluate(plan: RunPlan, progress: bool = True, checkpoint: Path | None = Non
             with torch.no_grad():
                 action = player.get_action(torch.from_numpy(obs), is_deterministic=True)
             obs, _, _, _, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
-            recorder.record(info["skill_rewards"], info["reward_terms"])
+            recorder.record(info["skill_rewards"], info["reward_terms"], info["episode"], info["window_step"])
     recorder.close()
     meta = writer.read_run()
     meta.update(status="finished", wall_time=time.perf_counter() - start,

@@ -86,14 +86,14 @@ class EpisodeRecorder:
         return self.episode >= self.episodes
 
     def record(self, skill_rewards: Mapping[str, np.ndarray], reward_terms: Mapping[str, np.ndarray],
-               episode: int | None = None, window_step: int | None = None) -> int | None:  # fmt: skip
+               episode: int, window_step: int) -> int | None:  # fmt: skip
         """Add one control step: raw skill rewards (skill -> (N,)) and the reward evaluator's terms (term -> (N,)).
 
         Args:
             skill_rewards: Raw skill reward per skill, (N,) each.
             reward_terms: The reward evaluator's terms, (N,) each.
             episode: The vector env's window counter for this step (its info's "episode"; rl_games' infos name it
-                "episode_window"); with `window_step`, it places the step. Without them the recorder counts.
+                "episode_window"); with `window_step`, it places the step.
             window_step: Control steps taken in that window, this one included (the info's "window_step").
 
         Returns:
@@ -103,8 +103,6 @@ class EpisodeRecorder:
             ValueError: The counters are not those of the step after the last one recorded (a step was lost or
                 repeated, or the recorder follows another env).
         """
-        if episode is None or window_step is None:  # a caller that does not pass the env's counters: count
-            episode, window_step = self.episode, self.window_step + 1
         if self.done:
             return None  # rl_games finishes its last epoch past the final episode: not part of the run
         if (int(episode), int(window_step)) != (self.episode, self.window_step + 1):

@@ -208,7 +208,7 @@ class TrainingObserver(AlgoObserver):
             self.resumed = False
         skills = {k: _numpy(v) for k, v in infos["skill_rewards"].items()}
         terms = {k: _numpy(v) for k, v in infos["reward_terms"].items()}
-        ended = self.recorder.record(skills, terms)
+        ended = self.recorder.record(skills, terms, int(infos["episode_window"]), int(infos["window_step"]))
         if ended is not None:
             self.ended_in_epoch = ended
 

@@ -15,11 +15,11 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
-from repro.plots import SKILL_LABELS, stats
+from repro.plots import REFERENCE_EXPERIMENT, SKILL_LABELS, floor_experiment, stats
 from repro.results import Results, ResultsError, load_results
 
-TRAINED = "full"
-UNTRAINED = "untrained"
+TRAINED = REFERENCE_EXPERIMENT  # the study varies how full learns
+UNTRAINED = floor_experiment(TRAINED)  # its untrained floor
 STUDY_SKILLS = ("roll_over", "kneel")  # the early skills a short run can show
 STUDY_FILE = "study_{base}.png"
 STUDY_TABLE_FILE = "study_{base}.md"

@@ -49,7 +49,8 @@ def test_recorder_writes_gated_maxima_and_first_pass_with_the_runs_scores(tmp_pa
         rewards = {s: np.full(2, 0.05) for s in SKILL_ORDER} | {"roll_over": roll[step], "kneel": kneel[step]}
         _, info = evaluator.evaluate(rewards)
         terms_seen.append(info["reward_terms"]["roll_over->kneel"])
-        assert recorder.record(info["skill_rewards"], info["reward_terms"]) == (0 if step == steps - 1 else None)
+        ended = recorder.record(info["skill_rewards"], info["reward_terms"], 0, step + 1)
+        assert ended == (0 if step == steps - 1 else None)
     recorder.close()
     rows = load_results(tmp_path).episodes.set_index(["robot", "skill"])
     assert rows.loc[(0, "roll_over"), "passed"] and rows.loc[(0, "roll_over"), "first_pass_step"] == 2
@@ -68,33 +69,24 @@ def test_graph_scores_match_the_global_defaults():
     assert all(graph.passing_scores[e.parent] == e.passing_score for e in graph.edges)
 
 
-def _scripted_run(tmp_path, name, counters: bool, start_episode: int = 1):
-    """Two episodes of 4 steps (epochs of 3) from a resumed episode, recorded with or without the env's counters."""
-    writer = RunWriter(tmp_path, name, "smoke", 0)
+def test_recorder_places_steps_by_the_env_window_counters(tmp_path):
+    """Given the vector env's "episode" and "window_step", the recorder ends each episode of a resumed run at its
+    last step, writes its epochs (of 3 steps, the last one shorter) and ignores the steps past the last episode."""
+    writer = RunWriter(tmp_path, "full", "smoke", 0)
     writer.write_run(META)
-    steps, episodes = 4, start_episode + 2
+    steps, start_episode, episodes = 4, 1, 3
     recorder = EpisodeRecorder(writer, 2, steps, 3, PASSING_SCORES, episodes, start_episode, progress=False)
     rng = np.random.default_rng(3)
     ended = []
     for episode in range(start_episode, episodes + 1):  # one window past the end, as rl_games' last epoch runs on
         for window_step in range(1, steps + 1):
             rewards = {s: rng.uniform(0, 1, 2) for s in SKILL_ORDER}
-            where = {"episode": episode, "window_step": window_step} if counters else {}
-            ended.append(recorder.record(rewards, {"roll_over": rewards["roll_over"]}, **where))
+            ended.append(recorder.record(rewards, {"roll_over": rewards["roll_over"]}, episode, window_step))
     recorder.close()
-    return load_results(tmp_path).select(experiment=name), [e for e in ended if e is not None]
-
-
-def test_recorder_reads_the_env_window_counters(tmp_path):
-    """Given the vector env's "episode" and "window_step", the recorder writes the rows it writes by counting, ends
-    the same episodes (a resumed run's included) and ignores the steps past the last episode."""
-    read, ended_read = _scripted_run(tmp_path, "read", counters=True)
-    counted, ended_counted = _scripted_run(tmp_path, "counted", counters=False)
-    assert ended_read == ended_counted == [1, 2]
-    for frame in ("episodes", "epochs"):
-        a, b = (getattr(r, frame).drop(columns="experiment").reset_index(drop=True) for r in (read, counted))
-        assert not a.empty and a.equals(b)
+    read = load_results(tmp_path)
+    assert [e for e in ended if e is not None] == [1, 2]
     assert sorted(set(read.epochs["epoch"])) == [0, 1] and sorted(set(read.episodes["episode"])) == [1, 2]
+    assert len(read.episodes) == 2 * 2 * len(SKILL_ORDER)
 
 
 @pytest.mark.parametrize("episode, window_step", [(0, 3), (0, 1), (1, 1)])  # skipped, repeated, other window
