@@ -89,20 +89,6 @@ class RobotState:
         except KeyError:
             raise KeyError(f"unknown joint {name!r}; valid: {', '.join(JOINT_NAMES)}") from None
 
-    @staticmethod
-    def stack(states: list[RobotState]) -> RobotState:
-        """Concatenate states of several robot groups (of one model) along the robot axis."""
-        models = {s.robot for s in states}
-        if len(models) != 1:
-            raise ValueError(f"states of different robot models cannot be stacked: {sorted(models)}")
-        arrays = {name: np.concatenate([getattr(s, name) for s in states]) for name in ARRAY_FIELDS}
-        return RobotState(**arrays, robot=states[0].robot)
-
-    def select(self, index) -> RobotState:
-        """The robots at `index` (an int, slice or mask), keeping the robot axis."""
-        index = np.atleast_1d(np.arange(self.num_robots)[index])
-        return RobotState(**{name: getattr(self, name)[index] for name in ARRAY_FIELDS}, robot=self.robot)
-
 
 # The per-robot array fields (all but the model's name).
 ARRAY_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(RobotState) if f.name != "robot")

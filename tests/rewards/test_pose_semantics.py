@@ -7,8 +7,9 @@ from dataclasses import fields
 
 import numpy as np
 import pytest
+from robot_states import stack_states
 
-from repro.envs.state import BODY_NAMES, RobotState, body_axis
+from repro.envs.state import BODY_NAMES, body_axis
 from repro.rewards import skills as S
 from repro.rewards.skills import Posture
 
@@ -164,7 +165,7 @@ def test_gradient_from_parent_poses(skill, poses, geometry):
 def test_real_states_vectorize(poses):
     """Skill rewards of the canonical poses stacked into one state equal those of each pose alone."""
     states = [pose.state for pose in poses.values()]
-    together = S.skill_rewards(RobotState.stack(states))
+    together = S.skill_rewards(stack_states(states))
     for i, state in enumerate(states):
         alone = S.skill_rewards(state)
         for skill in S.SKILL_NAMES:

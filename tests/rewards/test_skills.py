@@ -6,9 +6,9 @@ from dataclasses import fields, replace
 
 import numpy as np
 import pytest
+from robot_states import select_robots, stack_states
 
 from repro.envs.robots import ROBOTS
-from repro.envs.state import RobotState
 from repro.rewards import skills as S
 from repro.rewards.skills import Posture, tolerance
 
@@ -204,11 +204,11 @@ def test_skill_rewards_are_in_unit_interval():
 def test_vectorized_equals_single_robots(random_state):
     """Skill rewards and postures of N robots at once equal those of each robot alone (stack / select)."""
     singles = [random_state(1, seed) for seed in range(7)]
-    stacked = RobotState.stack(singles)
+    stacked = stack_states(singles)
     together = S.skill_rewards(stacked)
     for i, single in enumerate(singles):
         alone = S.skill_rewards(single)
-        selected = S.skill_rewards(stacked.select(i))
+        selected = S.skill_rewards(select_robots(stacked, i))
         for skill in S.SKILL_NAMES:
             assert together[skill][i] == alone[skill][0] == selected[skill][0]
     posture = S.posture(stacked)

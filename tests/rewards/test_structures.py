@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from robot_states import select_robots
 
 from repro.rewards import skills as S
 from repro.rewards.structures import STRUCTURES, Edge, RewardEvaluator, RewardStructure, get_structure, make_reward
@@ -268,7 +269,7 @@ def test_evaluator_vectorizes_over_robots(random_state):
     for state in states:
         total, info = together(state)
         for i, evaluator in enumerate(singles):
-            alone_total, alone_info = evaluator(state.select(i))
+            alone_total, alone_info = evaluator(select_robots(state, i))
             assert total[i] == alone_total[0]
             for edge, value in info["achievements"].items():
                 assert value[i] == alone_info["achievements"][edge][0]
