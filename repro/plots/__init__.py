@@ -77,6 +77,7 @@ EXPERIMENT_COLOURS = {
 
 # What `repro figures` draws from results (structure diagrams need none; render's and bench's files are not its own).
 DRAWN_FROM_RESULTS = ("training_*.png", "ablation_*.png", "deployment*.png", "*.md")
+DRAWN_ON_REQUEST = ("study_*",)  # `repro figures --study` draws these; the default pass leaves them alone
 
 
 def drawable_preset(results: Results) -> str | None:
@@ -102,6 +103,7 @@ def stale_figures(out_dir: Path, written: Iterable[Path]) -> list[Path]:
     """Files in `out_dir` that `repro figures` draws from results but did not draw this time."""
     fresh = {Path(p).resolve() for p in written}
     found = {p for pattern in DRAWN_FROM_RESULTS for p in Path(out_dir).glob(pattern)}
+    found -= {p for pattern in DRAWN_ON_REQUEST for p in Path(out_dir).glob(pattern)}
     return sorted(p for p in found if p.resolve() not in fresh)
 
 

@@ -65,10 +65,13 @@ def test_figure_and_table_draw_every_variant(results):
 
 
 def test_cli_draws_the_study_and_names_a_missing_base(results, tmp_path, capsys):
-    """`repro figures --study BASE` writes the figure and the table; an unknown base is one clear error line."""
+    """`repro figures --study BASE` writes the figure and the table, which a default `--prune` pass keeps; an
+    unknown base is one clear error line."""
     from repro.cli import main
 
     assert main(["figures", "--results", str(results.root), "--out", str(tmp_path), "--study", BASE]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"study_{BASE}.md", f"study_{BASE}.png"]
+    assert main(["figures", "--results", str(results.root), "--out", str(tmp_path), "--prune"]) == 0
+    assert (tmp_path / f"study_{BASE}.md").is_file()  # drawn on request: the default pass neither redraws nor prunes it
     assert main(["figures", "--results", str(results.root), "--out", str(tmp_path), "--study", "cpu-x"]) == 1
     assert "no 'full' runs at preset 'cpu-x' or a variant of it" in capsys.readouterr().err
