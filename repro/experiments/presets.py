@@ -98,8 +98,9 @@ class Preset:
 # 2e9 steps over 5000 epochs of 32 steps (paper) = 12500 robots; 12288 = 6 x 2048 keeps 32 x robots a multiple
 # of the 65536 minibatch. 5000 epochs x 32 steps / 3000 steps = 53.3 episodes: the paper's figures show 53.
 PAPER = Preset(name="paper", num_robots=12288, minibatch_size=65536, episodes=54)
-# The cpu preset keeps V2_7 until the model comparison of issue 10 is run (its rewards were measured on V2_7).
-CPU = dataclasses.replace(PAPER, name="cpu", num_robots=32, minibatch_size=1024, episodes=20, robot="icub-v2_7")
+# The paper's V3 iCub, chosen by measurement over V2_7 (README, "Model": 2 episodes, 2 seeds each, V3 learns the
+# early skills further above its untrained floor).
+CPU = dataclasses.replace(PAPER, name="cpu", num_robots=32, minibatch_size=1024, episodes=20)
 SMOKE = dataclasses.replace(
     PAPER,
     name="smoke",
@@ -116,7 +117,7 @@ SMOKE = dataclasses.replace(
 PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, CPU, SMOKE)}
 PRESET_CHANGES: dict[str, str] = {
     "paper": "the paper's numbers (12288 robots, minibatch 65536, 54 episodes of 3000 steps), the V3 iCub",
-    "cpu": "32 robots, minibatch 1024, 20 episodes, the V2_7 iCub: about 1.1 hours per experiment on 2 idle cores",
+    "cpu": "32 robots, minibatch 1024, 20 episodes, the V3 iCub: about 1.1 hours per experiment on 2 idle cores",
     "smoke": "4 robots, 2 episodes of 64 steps, 16-step epochs, short settling: a whole experiment in seconds",
 }
 
