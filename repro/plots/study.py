@@ -1,10 +1,11 @@
 """The learning study (issue 13): variants of one base preset side by side, each against its untrained floor.
 
 A variant is the base preset renamed by `repro run --set` or `--robot` (`cpu-episodes2-sigma_init-1.0` is a
-variant of `cpu-episodes2`). Its floor is the `untrained` run of the same preset when there is one, else the base
-preset's: a setting that changes neither the initial policy nor how its actions are sampled (the learning rate, its
-schedule) leaves the untrained run as it is, so such variants share the base floor; the table says which floor
-each row uses. Robots of every seed are pooled, as everywhere in the figures.
+variant of `cpu-episodes2`). Its floor is the `untrained` run of the same preset when there is one, else that of
+the longest shorter name it was renamed from (down to the base): a setting that changes neither the initial
+policy nor how its actions are sampled (the learning rate, its schedule) leaves the untrained run as it is, so
+such variants share the floor of the preset they vary; the table says which floor each row uses. Robots of every
+seed are pooled, as everywhere in the figures.
 """
 
 from __future__ import annotations
@@ -36,9 +37,16 @@ def study_variants(results: Results, base: str) -> list[str]:
 
 
 def floor_preset(results: Results, preset: str, base: str) -> str | None:
-    """The preset whose untrained run is `preset`'s floor (module doc), or None if neither has one."""
+    """The preset whose untrained run is `preset`'s floor (module doc): `preset` itself, else the longest of its
+    prefixes down to `base` that has one (the floor of `cpu-x-icub-v2_7-learning_rate0.001` is that of
+    `cpu-x-icub-v2_7`, same robot); None if none has."""
     have = set(results.presets(UNTRAINED))
-    return preset if preset in have else base if base in have else None
+    parts = preset.removeprefix(base).split("-")
+    for end in range(len(parts), 0, -1):
+        candidate = base + "-".join(parts[:end])
+        if candidate in have:
+            return candidate
+    return None
 
 
 def _median_best(results: Results, experiment: str, preset: str) -> pd.DataFrame:

@@ -10,7 +10,9 @@ from repro.plots import study
 from repro.results import ResultsError, RunWriter, load_results
 
 BASE = "cpu-episodes2"
-VARIANTS = {BASE: 0.3, f"{BASE}-sigma_init-1.0": 0.6, f"{BASE}-learning_rate0.001": 0.4}
+OTHER_ROBOT = f"{BASE}-icub-v2_7"
+VARIANTS = {BASE: 0.3, f"{BASE}-sigma_init-1.0": 0.6, f"{BASE}-learning_rate0.001": 0.4, OTHER_ROBOT: 0.2,
+            f"{OTHER_ROBOT}-learning_rate0.001": 0.5}  # fmt: skip
 EPISODES = 3
 
 
@@ -22,18 +24,20 @@ def results(tmp_path_factory):
         for seed in (0, 1):
             fake_run(RunWriter(root, "full", preset, seed), rng, EPISODES, robots=4, epochs=3)
     # floors: the base's, and the sigma variant's own (it changes the initial policy's sampling); not the lr one
-    for preset in (BASE, f"{BASE}-sigma_init-1.0"):
+    for preset in (BASE, f"{BASE}-sigma_init-1.0", OTHER_ROBOT):
         fake_run(RunWriter(root, "untrained", preset, 0), rng, EPISODES, robots=4, epochs=3)
     fake_run(RunWriter(root, "full", "cpu-episodes4", 0), rng, EPISODES, robots=4, epochs=3)  # not a variant
     return load_results(root)
 
 
 def test_variants_and_their_floors(results):
-    """The base comes first, then its variants; a variant without its own untrained run uses the base's floor;
-    a preset that only shares the prefix's letters is not a variant."""
-    assert study.study_variants(results, BASE) == [BASE, f"{BASE}-learning_rate0.001", f"{BASE}-sigma_init-1.0"]
+    """The base comes first, then its variants; a variant without its own untrained run uses the floor of the preset
+    it varies (another robot's for that robot's variants); a preset that only shares the prefix's letters is not a
+    variant."""
+    assert study.study_variants(results, BASE) == [BASE, *sorted(set(VARIANTS) - {BASE})]
     assert study.floor_preset(results, f"{BASE}-sigma_init-1.0", BASE) == f"{BASE}-sigma_init-1.0"
     assert study.floor_preset(results, f"{BASE}-learning_rate0.001", BASE) == BASE
+    assert study.floor_preset(results, f"{OTHER_ROBOT}-learning_rate0.001", BASE) == OTHER_ROBOT  # its own robot's
     with pytest.raises(ResultsError, match="no 'full' runs at preset 'cpu-nothing'"):
         study.study_variants(results, "cpu-nothing")
 
