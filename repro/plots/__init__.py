@@ -83,7 +83,8 @@ DRAWN_ON_REQUEST = ("study_*",)  # `repro figures --study` draws these; the defa
 def drawable_preset(results: Results) -> str | None:
     """The preset to draw when none is named: among presets with a complete episode, the preferred one.
 
-    Presets rank by their base name (`paper`, `cpu`, `smoke`, then others; `cpu-episodes6` ranks as `cpu`), then by
+    Presets rank by their base name (`paper`, `cpu`, `smoke`, then others; `cpu-episodes6` ranks as `cpu`), then
+    the preset itself before its renamed variants (the campaign's `cpu` before a study's `cpu-episodes2`), then by
     how many episode rows they hold. A run started and stopped before its first episode ended has nothing to draw,
     so it never hides results beside it. None when no run has a complete episode.
     """
@@ -94,7 +95,7 @@ def drawable_preset(results: Results) -> str | None:
     def rank(preset: str) -> tuple:
         base = preset.split("-")[0]
         order = PRESET_PREFERENCE.index(base) if base in PRESET_PREFERENCE else len(PRESET_PREFERENCE)
-        return order, -int(rows[preset]), preset
+        return order, preset != base, -int(rows[preset]), preset
 
     return min(rows.index, key=rank)
 

@@ -79,3 +79,14 @@ def test_cli_draws_the_study_and_names_a_missing_base(results, tmp_path, capsys)
     assert (tmp_path / f"study_{BASE}.md").is_file()  # drawn on request: the default pass neither redraws nor prunes it
     assert main(["figures", "--results", str(results.root), "--out", str(tmp_path), "--study", "cpu-x"]) == 1
     assert "no 'full' runs at preset 'cpu-x' or a variant of it" in capsys.readouterr().err
+
+
+def test_default_figures_prefer_the_preset_itself_over_its_variants(tmp_path):
+    """`repro figures` without --preset draws a preset before its renamed variants, whatever their row counts."""
+    from repro.plots import drawable_preset
+
+    rng = np.random.default_rng(1)
+    fake_run(RunWriter(tmp_path, "full", BASE, 0), rng, EPISODES, robots=4, epochs=3)
+    assert drawable_preset(load_results(tmp_path)) == BASE
+    fake_run(RunWriter(tmp_path, "full", "cpu", 0), rng, 1, robots=2, epochs=3)  # far fewer rows
+    assert drawable_preset(load_results(tmp_path)) == "cpu"
