@@ -6,6 +6,8 @@ saturated colour, a light from above and in front with shadows; the camera follo
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 import pybullet as p
 
@@ -18,18 +20,18 @@ FRAME_SIZE = (480, 360)  # px, width x height: limbs stay visible in a filmstrip
 FLOOR_RGBA = (0.86, 0.86, 0.84, 1.0)
 ROBOT_RGBA = (0.93, 0.45, 0.08, 1.0)  # orange: far from the floor's grey in hue and brightness
 LIGHT_DIRECTION = (1.0, 0.5, 2.0)  # toward the light, world frame
-_STYLED = "_render_styled"  # attribute set on a Simulation once its scene is styled
+_styled: weakref.WeakSet[Simulation] = weakref.WeakSet()  # simulations whose scene is already styled
 
 
 def style_scene(sim: Simulation) -> None:
     """Colour the floor and the robot (once per simulation; visual only, the physics is untouched)."""
-    if getattr(sim, _STYLED, False):
+    if sim in _styled:
         return
     c = sim.client
     p.changeVisualShape(sim.plane, -1, rgbaColor=FLOOR_RGBA, textureUniqueId=-1, physicsClientId=c)
     for link in (-1, *sim.link_ids):
         p.changeVisualShape(sim.robot, link, rgbaColor=ROBOT_RGBA, physicsClientId=c)
-    setattr(sim, _STYLED, True)
+    _styled.add(sim)
 
 
 def render_frame(sim: Simulation, width: int = FRAME_SIZE[0], height: int = FRAME_SIZE[1]) -> np.ndarray:

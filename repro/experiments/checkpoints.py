@@ -36,10 +36,6 @@ def keep_newest(folder: Path) -> list[Path]:
     return older
 
 
-def is_policy_only(path: Path) -> bool:
-    return set(torch.load(path, map_location="cpu", weights_only=False)) <= set(POLICY_KEYS)
-
-
 def policy_only(path: Path) -> Path:
     """Rewrite the checkpoint at `path` with only `POLICY_KEYS` (written aside, then renamed into place)."""
     state = torch.load(path, map_location="cpu", weights_only=False)

@@ -25,7 +25,7 @@ def test_newest_is_kept_and_finished_runs_keep_their_policy(tmp_path):
     torch.save(_full_state(9.0), nn / "last_full-smoke-seed0_ep_8.pth")
 
     assert [p.name for p in checkpoints.keep_newest(folder)] == ["episode0001.pth", "episode0002.pth"]
-    assert not checkpoints.is_policy_only(folder / "episode0003.pth")
+    assert "optimizer" in torch.load(folder / "episode0003.pth", weights_only=False)  # resumable until finished
     kept = checkpoints.finish(folder, run)
     assert kept == folder / "episode0003.pth" and checkpoints.checkpoints(folder) == [kept]
     state = torch.load(kept, weights_only=False)
