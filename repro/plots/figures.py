@@ -33,6 +33,7 @@ from repro.plots import (
     floor_experiment,
     stats,
 )
+from repro.plots.claims import claims_markdown
 from repro.results import SKILL_ORDER, Results, ResultsError, RunKey, load_results
 
 # Presets in the order figures prefer them when results hold several (the largest-scale one first).
@@ -62,6 +63,7 @@ ABLATION_FILE = "ablation_structures.png"
 DEPLOYMENT_FILE = "deployment.png"
 ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
+CLAIMS_FILE = "claims.md"
 DIAGNOSTICS_FILE = "diagnostics_{experiment}_seed{seed}.png"
 
 UNTRAINED = floor_experiment(REFERENCE_EXPERIMENT)  # the method's floor: the initial policy played with no updates
@@ -676,9 +678,10 @@ def main(
     else:
         log(f"skipped {ACQUISITION_FILE}: no complete training episode at preset {chosen!r}")
     if not results.episodes.empty:
-        path = out / SUCCESS_FILE
-        path.write_text(success_markdown(results), encoding="utf-8")
-        written.append(path)
+        for name, text in ((SUCCESS_FILE, success_markdown(results)), (CLAIMS_FILE, claims_markdown(results))):
+            path = out / name
+            path.write_text(text, encoding="utf-8")
+            written.append(path)
     for key in sorted({RunKey(*k) for k in results.diagnostics[["experiment", "preset", "seed"]].itertuples(
             index=False)}, key=lambda k: (_experiment_order(pd.Series([k.experiment]))[0], k.seed)):  # fmt: skip
         save(diagnostics_figure(results, key.experiment, key.seed),

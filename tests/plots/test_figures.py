@@ -88,7 +88,7 @@ def test_main_writes_every_figure_it_has_data_for(results_dir, tmp_path):
     names = sorted(p.name for p in written)
     trained = ("full", "single", "linear", "no-cpg", "untrained")
     expected = [f"training_{n}.png" for n in trained] + [f"diagnostics_{n}_seed0.png" for n in trained]
-    expected += ["ablation_structures.png", "deployment.png", "skill_acquisition.md", "success_rates.md"]
+    expected += ["ablation_structures.png", "deployment.png", "skill_acquisition.md", "success_rates.md", "claims.md"]
     assert [n for n in names if n in expected] == sorted(expected)
     for path in written:
         assert path.exists() and path.stat().st_size > 0

@@ -1,0 +1,288 @@
+"""The paper's claims checked against the results of one preset: one row per claim, with the paper's words, our
+number with its spread across seeds and a verdict (`claims.md`, written by `repro figures`).
+
+Every number is read from episodes.csv: pass fractions (robots whose maximum raw reward reached the passing score,
+the `passed` column) in each seed's last episode, the episode in which the median robot first passes a skill, and
+deployment reward ratios. A claim about learning is only called reproduced where the run beats its untrained floor.
+A claim that names a pose the results do not record (sitting, a gorilla-like motion) is checked on what they do
+record (the skills never passed); the pose itself is for the filmstrip (`repro render`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, floor_experiment
+from repro.plots import stats
+from repro.results import SKILL_ORDER, Results
+
+REPRODUCED = "reproduced"
+NOT_AT_SCALE = "not reproduced at this scale"
+CONTRADICTED = "contradicted"
+OPEN = "open"  # the runs it needs are missing or unfinished
+CLEARLY_BELOW = 0.2  # "most agents could not": under half pass, this much fewer than full's
+
+# "learn to roll over in only two episodes, kneel in four, crouch and crawl in five, stand in ten, and refine its
+# walking skill during episodes 15 to 53"
+PAPER_EPISODE = {"roll_over": 2, "kneel": 4, "crouch": 5, "crawl": 5, "stand": 10, "walk": 15}
+BEYOND_KNEEL_AND_CROUCH = ("crawl", "stand", "walk")
+
+
+@dataclass(frozen=True)
+class Finding:
+    ours: str
+    verdict: str
+    why: str
+
+
+@dataclass(frozen=True)
+class Claim:
+    experiment: str  # whose runs the claim is about
+    paper: str  # the paper's words
+    check: Callable[[Results], Finding]
+
+
+def _spread(values: Sequence[float], percent: bool = True) -> str:
+    """`median (min-max), n seeds` of per-seed values."""
+    show = (lambda v: f"{v:.0%}") if percent else (lambda v: f"{v:.2f}")
+    n = f"{len(values)} seed" + ("s" if len(values) > 1 else "")
+    if min(values) == max(values):
+        return f"{show(values[0])} ({'each of ' if len(values) > 1 else ''}{n})"
+    return f"{show(float(np.median(values)))} ({show(min(values))}-{show(max(values))}, {n})"
+
+
+def _seeds(results: Results, experiment: str) -> list[int]:
+    return sorted(set(results.select(experiment=experiment).episodes["seed"]))
+
+
+def _last_pass(results: Results, experiment: str, skill: str) -> list[float]:
+    """Per seed, the fraction of robots passing `skill` in that seed's last episode."""
+    out = []
+    for seed in _seeds(results, experiment):
+        rows = results.select(experiment=experiment, seed=seed).episodes
+        last = rows.loc[(rows["episode"] == rows["episode"].max()) & (rows["skill"] == skill)]
+        out.append(float(last["passed"].mean()) if len(last) else 0.0)
+    return out
+
+
+def _median_passes(results: Results, experiment: str, skill: str) -> list[bool]:
+    """Per seed, whether the median robot passes `skill` in the last episode."""
+    return [f >= stats.MEDIAN_ROBOT_FRACTION for f in _last_pass(results, experiment, skill)]
+
+
+def _acquired(results: Results, experiment: str, skill: str) -> dict[int, int | None]:
+    """Per seed, the episode (counted from 1) in which the median robot first passes `skill`, or None."""
+    out = {}
+    for seed in _seeds(results, experiment):
+        table = stats.first_passing_episode(results.select(experiment=experiment, seed=seed).episodes)
+        first = table.loc[skill, experiment]
+        out[seed] = None if pd.isna(first) else int(first) + 1
+    return out
+
+
+def _episodes_of(results: Results, experiment: str) -> str:
+    """`9 of 20 episodes, running` per seed, for the claims whose runs are unfinished."""
+    parts = []
+    for key, meta in sorted(results.runs.items(), key=lambda item: item[0].seed):
+        if key.experiment == experiment:
+            done = results.select(experiment=experiment, seed=key.seed).episodes["episode"].nunique()
+            planned = meta.get("config", {}).get("preset", {}).get("episodes", "?")
+            parts.append(f"seed {key.seed}: {done} of {planned} episodes, {meta['status']}")
+    return "; ".join(parts)
+
+
+def _finished(results: Results, experiment: str) -> bool:
+    runs = [meta for key, meta in results.runs.items() if key.experiment == experiment]
+    return bool(runs) and all(meta["status"] == "finished" for meta in runs)
+
+
+def _floor_pass(results: Results, experiment: str, skill: str) -> float | None:
+    """The untrained floor's pass fraction of `skill` (all its robots, episodes and seeds), or None without one."""
+    name = floor_experiment(experiment)
+    rows = results.select(experiment=name).episodes if name else pd.DataFrame()
+    rows = rows.loc[rows["skill"] == skill] if len(rows) else rows
+    return float(rows["passed"].mean()) if len(rows) else None
+
+
+def _missing(results: Results, *experiments: str) -> Finding | None:
+    absent = [e for e in experiments if not _seeds(results, e)]
+    if absent:
+        return Finding("-", OPEN, f"no {' or '.join(absent)} run at this preset")
+    return None
+
+
+def acquisition(skill: str) -> Claim:
+    label = SKILL_LABELS[skill]
+
+    def check(results: Results) -> Finding:
+        missing = _missing(results, REFERENCE_EXPERIMENT)
+        if missing:
+            return missing
+        acquired = _acquired(results, REFERENCE_EXPERIMENT, skill)
+        ours = ", ".join(f"{'never' if e is None else f'episode {e}'} (seed {s})" for s, e in acquired.items())
+        ours += f"; last episode {_spread(_last_pass(results, REFERENCE_EXPERIMENT, skill))} pass"
+        floor = _floor_pass(results, REFERENCE_EXPERIMENT, skill)
+        reached = [e for e in acquired.values() if e is not None]
+        if floor is None:
+            return Finding(ours, OPEN, "no untrained run at this preset: chance passes are not ruled out")
+        floor_text = f"untrained: {floor:.0%} pass"
+        if floor >= stats.MEDIAN_ROBOT_FRACTION:
+            return Finding(ours, NOT_AT_SCALE, f"the untrained policy passes it too ({floor_text})")
+        if len(reached) == len(acquired):
+            return Finding(ours, REPRODUCED, f"the median robot passes {label} in every seed, by episode "
+                           f"{max(reached)} (paper: {PAPER_EPISODE[skill]}); {floor_text}")  # fmt: skip
+        if not _finished(results, REFERENCE_EXPERIMENT):
+            return Finding(ours, OPEN, f"not passed yet in {len(acquired) - len(reached)} seed(s); "
+                           f"{_episodes_of(results, REFERENCE_EXPERIMENT)}")  # fmt: skip
+        return Finding(ours, NOT_AT_SCALE, f"passed in {len(reached)} of {len(acquired)} seeds; {floor_text}")
+
+    return Claim(REFERENCE_EXPERIMENT, f"{label} by episode {PAPER_EPISODE[skill]}"
+                 + (" (walking refined over episodes 15-53)" if skill == "walk" else ""), check)  # fmt: skip
+
+
+def never_stands(experiment: str, paper: str, pose: str) -> Claim:
+    """The claim that `experiment` gets stuck in `pose` instead of standing: its median robot never stands while
+    full's does."""
+
+    def check(results: Results) -> Finding:
+        missing = _missing(results, experiment, REFERENCE_EXPERIMENT)
+        if missing:
+            return missing
+        stands = _median_passes(results, experiment, "stand")
+        ours = f"stand {_spread(_last_pass(results, experiment, 'stand'))} pass in the last episode"
+        note = f"; the {pose} itself is not in the results: see its filmstrip (`repro render`)"
+        if any(stands):
+            return Finding(ours, CONTRADICTED, f"its median robot stands in {sum(stands)} seed(s)")
+        if not any(_median_passes(results, REFERENCE_EXPERIMENT, "stand")):
+            return Finding(ours, NOT_AT_SCALE, "full does not stand either, so the contrast is not shown" + note)
+        return Finding(ours, REPRODUCED, "it never stands while full does" + note)
+
+    return Claim(experiment, paper, check)
+
+
+def stuck_prone(results: Results) -> Finding:
+    """tree: the median robot rolls over (prone) but does not kneel, while full's kneels."""
+    missing = _missing(results, "tree", REFERENCE_EXPERIMENT)
+    if missing:
+        return missing
+    rolls, kneels = _median_passes(results, "tree", "roll_over"), _median_passes(results, "tree", "kneel")
+    ours = (f"roll over {_spread(_last_pass(results, 'tree', 'roll_over'))}, "
+            f"kneel {_spread(_last_pass(results, 'tree', 'kneel'))} pass")  # fmt: skip
+    if any(kneels):
+        return Finding(ours, CONTRADICTED, f"its median robot kneels in {sum(kneels)} seed(s)")
+    if not all(rolls):
+        return Finding(ours, NOT_AT_SCALE, "its median robot does not even reach prone in every seed")
+    if not any(_median_passes(results, REFERENCE_EXPERIMENT, "kneel")):
+        return Finding(ours, NOT_AT_SCALE, "full stops at prone too, so the contrast is not shown")
+    return Finding(ours, REPRODUCED, "prone and no further, while full kneels")
+
+
+def below_full(experiment: str, skills: tuple[str, ...], paper: str) -> Claim:
+    """The claim that most of `experiment`'s robots fail `skills` (any of them): fewer than half pass, at least
+    `CLEARLY_BELOW` fewer than full's."""
+
+    def check(results: Results) -> Finding:
+        missing = _missing(results, experiment, REFERENCE_EXPERIMENT)
+        if missing:
+            return missing
+        parts, most_fail, below = [], [], []
+        for skill in skills:
+            own = _last_pass(results, experiment, skill)
+            full = _last_pass(results, REFERENCE_EXPERIMENT, skill)
+            parts.append(f"{SKILL_LABELS[skill]} {_spread(own)} (full {_spread(full)})")
+            most_fail.append(float(np.median(own)) < stats.MEDIAN_ROBOT_FRACTION)
+            below.append(most_fail[-1] and float(np.median(own)) <= float(np.median(full)) - CLEARLY_BELOW)
+        ours = "; ".join(parts) + " pass in the last episode"
+        if not any(most_fail):
+            return Finding(ours, CONTRADICTED, "most of its robots pass")
+        if any(below):
+            return Finding(ours, REPRODUCED, f"most fail, at least {CLEARLY_BELOW:.0%} more than full's")
+        return Finding(ours, NOT_AT_SCALE, f"full's robots do not pass at least {CLEARLY_BELOW:.0%} more often")
+
+    return Claim(experiment, paper, check)
+
+
+def no_cpg_ceiling(results: Results) -> Finding:
+    """no-cpg: its median robot passes nothing beyond kneel and crouch, while full's does."""
+    missing = _missing(results, "no-cpg", REFERENCE_EXPERIMENT)
+    if missing:
+        return missing
+    beyond = [s for s in BEYOND_KNEEL_AND_CROUCH if any(_median_passes(results, "no-cpg", s))]
+    full_beyond = [s for s in BEYOND_KNEEL_AND_CROUCH if any(_median_passes(results, REFERENCE_EXPERIMENT, s))]
+    passed = [SKILL_LABELS[s] for s in SKILL_ORDER if any(_median_passes(results, "no-cpg", s))]
+    ours = "median robot passes: " + (", ".join(passed) or "nothing") + f" ({len(_seeds(results, 'no-cpg'))} seeds)"
+    if beyond:
+        return Finding(ours, CONTRADICTED, f"it passes {', '.join(SKILL_LABELS[s] for s in beyond)}")
+    if not full_beyond:
+        return Finding(ours, NOT_AT_SCALE, "full gets no further than kneel and crouch either")
+    return Finding(ours, REPRODUCED, f"full passes {', '.join(SKILL_LABELS[s] for s in full_beyond)}; no-cpg does not")
+
+
+def deployment_keeps(experiment: str, paper_ratios: dict[str, float | None], paper: str) -> Claim:
+    """A deployment test keeps less of the control's reward on the skills of `paper_ratios` (the paper's ratio
+    each, None where it gives none)."""
+
+    def check(results: Results) -> Finding:
+        missing = _missing(results, experiment, DEPLOY_CONTROL)
+        if missing:
+            return missing
+        control = results.select(experiment=DEPLOY_CONTROL).episodes
+        if not any(_median_passes(results, DEPLOY_CONTROL, "stand")):
+            return Finding("-", NOT_AT_SCALE, "the trained policy does not stand, so there is no standing or "
+                           "walking to lose")  # fmt: skip
+        ratios = stats.deployment_ratio(control, results.select(experiment=experiment).episodes)["ratio"]
+        ours = ", ".join(f"{SKILL_LABELS[s]} {ratios.get(s, np.nan):.0%}" + ("" if r is None else f" (paper {r:.0%})")
+                         for s, r in paper_ratios.items()) + " of the control's median maximum reward"  # fmt: skip
+        kept = [ratios.get(s, np.nan) for s in paper_ratios]
+        if all(k >= 1.0 for k in kept):
+            return Finding(ours, CONTRADICTED, "it keeps all of the control's reward")
+        return Finding(ours, REPRODUCED, "it keeps less than the control")
+
+    return Claim(experiment, paper, check)
+
+
+CLAIMS: tuple[Claim, ...] = (
+    *(acquisition(skill) for skill in SKILL_ORDER),
+    never_stands("single", "a single reward gets stuck at a local maximum, \"ending up in a seated position\"",
+                 "seated pose"),
+    never_stands("sum", "summed rewards are exploited: \"learning to sit and swing its legs to slide forward\"",
+                 "sliding seated pose"),
+    never_stands("linear", "a linear chain: \"the robot only learned a gorilla-like motion\"", "gorilla-like motion"),
+    Claim("tree", "a tree: \"the robot remained stuck at the prone pose\"", stuck_prone),
+    below_full("no-ego", ("roll_over", "kneel"),
+               "world frame: \"most agents had difficulty rolling over and subsequently transitioned into a "
+               "kneeling position\""),
+    Claim("no-cpg", "without CPG: no \"motor skills beyond kneeling and crouching\"", no_cpg_ceiling),
+    below_full("no-clamp", ("roll_over",), "without clamping \"most learning agents were unable to complete the "
+               "task of rolling over\""),
+    deployment_keeps("deploy-no-cpg", {"walk": None}, "CPG removed at deployment: \"disorientation and "
+                     "instability when transitioning from standing to walking, along with a reduced step size\""),
+    deployment_keeps("deploy-no-clamp", {"walk": 0.90, "stand": 0.83}, "clamping removed at deployment: \"only "
+                     "90% of the original reward for walking and 83% for standing\""),
+)
+
+
+def claims_markdown(results: Results) -> str:
+    """The claims table (Markdown) of one preset's results."""
+    lines = ["| experiment | the paper | ours | verdict | why |", "|---|---|---|---|---|"]
+    for claim in CLAIMS:
+        found = claim.check(results)
+        lines.append(f"| {claim.experiment} | {claim.paper} | {found.ours} | **{found.verdict}** | {found.why} |")
+    return "\n".join([
+        "# What the paper claims and what we see",
+        "",
+        f"{stats.scale_label(results.runs)}.",
+        "",
+        *lines,
+        "",
+        "Pass fractions are robots whose maximum raw reward reached the skill's passing score in each seed's last "
+        "episode, given as the median over seeds (range, seeds). A skill is acquired in the first episode in which "
+        f"the median robot passes it. \"{REPRODUCED}\" needs the contrast the claim draws (with full, or with the "
+        f"untrained floor); \"{NOT_AT_SCALE}\": the runs exist but do not show it; \"{OPEN}\": the runs it needs "
+        "are missing or unfinished.",
+        "",
+    ])  # fmt: skip

@@ -1,0 +1,117 @@
+"""The claims table: each verdict follows from the pass fractions and rewards in the results, and needs the contrast
+the claim draws (full, the untrained floor, the deployment control)."""
+
+from __future__ import annotations
+
+import pytest
+
+from repro.plots import claims
+from repro.results import SKILL_ORDER, RunWriter, load_results
+
+ROBOTS = 4
+PASSING = 0.9  # the max reward of a robot that passed; one that did not gets FAILING
+FAILING = 0.3
+
+
+def write_run(root, experiment, seed, passing, episodes=3, status="finished", rewards=None):
+    """A run whose robots pass `passing[skill]` (robots passing per episode: an int, or a list per episode)."""
+    writer = RunWriter(root, experiment, "cpu", seed)
+    writer.write_run({"status": "running", "num_robots": ROBOTS, "config": {"preset": {"episodes": episodes}},
+                      "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
+                      "steps_per_second": None})  # fmt: skip
+    for episode in range(episodes):
+        rows = []
+        for skill in SKILL_ORDER:
+            count = passing.get(skill, 0)
+            count = count[episode] if isinstance(count, list) else count
+            for robot in range(ROBOTS):
+                passed = robot < count
+                reward = (rewards or {}).get(skill, PASSING if passed else FAILING)
+                rows.append({"episode": episode, "robot": robot, "skill": skill, "max_reward": reward,
+                             "passed": passed, "global_step": 100 * (episode + 1), "max_gated": reward,
+                             "first_pass_step": 10 if passed else None})  # fmt: skip
+        writer.append_episodes(rows)
+    writer.update_run(status=status)
+
+
+def verdicts(root) -> dict[tuple[str, str], claims.Finding]:
+    results = load_results(root)
+    return {(c.experiment, c.paper): c.check(results) for c in claims.CLAIMS}
+
+
+def finding(root, experiment, contains="") -> claims.Finding:
+    found = [f for (e, paper), f in verdicts(root).items() if e == experiment and contains in paper]
+    assert len(found) == 1, found
+    return found[0]
+
+
+def test_acquisition_is_reproduced_only_above_the_floor(tmp_path):
+    for seed in (0, 1):
+        write_run(tmp_path, "full", seed, {"roll_over": [1, 3, 4]})
+    assert finding(tmp_path, "full", "roll over").verdict == claims.OPEN  # no untrained run yet
+    write_run(tmp_path, "untrained", 0, {"roll_over": 1})
+    roll = finding(tmp_path, "full", "roll over")
+    assert roll.verdict == claims.REPRODUCED
+    assert roll.ours.startswith("episode 2 (seed 0), episode 2 (seed 1)")
+    assert "100% (each of 2 seeds)" in roll.ours and "untrained: 25% pass" in roll.why
+    assert finding(tmp_path, "full", "kneel").verdict == claims.NOT_AT_SCALE  # finished, never passed
+
+
+def test_acquisition_is_open_while_the_run_goes_on_and_chance_is_not_learning(tmp_path):
+    write_run(tmp_path, "full", 0, {"roll_over": 4}, status="running")
+    write_run(tmp_path, "untrained", 0, {"roll_over": 2})
+    assert finding(tmp_path, "full", "roll over").verdict == claims.NOT_AT_SCALE  # the floor passes it too
+    kneel = finding(tmp_path, "full", "kneel")
+    assert kneel.verdict == claims.OPEN and "seed 0: 3 of 3 episodes, running" in kneel.why
+
+
+@pytest.mark.parametrize(("tree", "full", "verdict"), [
+    ({"roll_over": 4}, {"roll_over": 4, "kneel": 3}, claims.REPRODUCED),
+    ({"roll_over": 4}, {"roll_over": 4}, claims.NOT_AT_SCALE),  # full stops at prone too
+    ({"roll_over": 4, "kneel": 2}, {"roll_over": 4, "kneel": 3}, claims.CONTRADICTED),
+])  # fmt: skip
+def test_tree_stuck_at_prone_needs_full_to_kneel(tmp_path, tree, full, verdict):
+    write_run(tmp_path, "tree", 0, tree)
+    write_run(tmp_path, "full", 0, full)
+    assert finding(tmp_path, "tree").verdict == verdict
+
+
+@pytest.mark.parametrize(("no_clamp", "full", "verdict"), [
+    (1, 4, claims.REPRODUCED),
+    (1, 1, claims.NOT_AT_SCALE),  # full fails as often
+    (3, 4, claims.CONTRADICTED),  # most of its robots roll over
+])  # fmt: skip
+def test_no_clamp_rarely_rolls_over_compared_with_full(tmp_path, no_clamp, full, verdict):
+    write_run(tmp_path, "no-clamp", 0, {"roll_over": no_clamp})
+    write_run(tmp_path, "full", 0, {"roll_over": full})
+    found = finding(tmp_path, "no-clamp")
+    assert found.verdict == verdict
+    assert f"roll over {no_clamp / ROBOTS:.0%} (1 seed) (full {full / ROBOTS:.0%} (1 seed))" in found.ours
+
+
+def test_no_cpg_and_single_are_checked_against_how_far_full_gets(tmp_path):
+    write_run(tmp_path, "full", 0, {"roll_over": 4, "kneel": 4, "crawl": 3, "stand": 2})
+    write_run(tmp_path, "no-cpg", 0, {"roll_over": 4, "kneel": 3, "crouch": 2})
+    write_run(tmp_path, "single", 0, {"stand": 3})
+    no_cpg = finding(tmp_path, "no-cpg")
+    assert no_cpg.verdict == claims.REPRODUCED and "roll over, kneel, crouch" in no_cpg.ours
+    assert finding(tmp_path, "single").verdict == claims.CONTRADICTED  # its median robot stands
+    assert finding(tmp_path, "sum").verdict == claims.OPEN  # no run
+
+
+def test_deployment_ratios_need_a_control_that_stands(tmp_path):
+    for root, control_stands in ((tmp_path / "a", 1), (tmp_path / "b", 4)):
+        write_run(root, "deploy-full", 0, {"stand": control_stands, "walk": control_stands})
+        write_run(root, "deploy-no-clamp", 0, {}, rewards={"stand": 0.5, "walk": 0.4})
+    assert finding(tmp_path / "a", "deploy-no-clamp").verdict == claims.NOT_AT_SCALE
+    found = finding(tmp_path / "b", "deploy-no-clamp")
+    assert found.verdict == claims.REPRODUCED
+    assert f"walk {0.4 / PASSING:.0%} (paper 90%), stand {0.5 / PASSING:.0%} (paper 83%)" in found.ours
+
+
+def test_the_table_has_one_row_per_claim(tmp_path):
+    write_run(tmp_path, "full", 0, {"roll_over": 4})
+    text = claims.claims_markdown(load_results(tmp_path))
+    rows = [line for line in text.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert len(rows) == len(claims.CLAIMS) == len(SKILL_ORDER) + 9
+    assert text.count("**open**") + text.count("**not reproduced at this scale**") == len(rows)
