@@ -1,4 +1,4 @@
-"""The `repro` command: list, run, reproduce, figures, bench, render."""
+"""The `repro` command: list, run, reproduce, figures, bench, render, inspect."""
 
 from __future__ import annotations
 
@@ -301,22 +301,38 @@ def cmd_figures(args) -> int:
     return 0
 
 
-def cmd_render(args) -> int:
-    from repro.experiments.rendering import check_checkpoint, render_policy, run_of_checkpoint
+def _checkpoint_run(args, command: str) -> tuple:
+    """(experiment, preset, seed) to play `args.checkpoint` in: its run folder's, overridden by the flags."""
+    from repro.experiments.rendering import check_checkpoint, run_of_checkpoint
 
     checkpoint = Path(args.checkpoint)
     check_checkpoint(checkpoint)
     found = run_of_checkpoint(checkpoint)  # (experiment, preset, seed) of the run folder it was saved in
     if found is None and (args.experiment is None or args.preset is None):
-        print(f"repro render: {checkpoint} is not in a run folder with a run.json; playing it as experiment "
+        print(f"repro {command}: {checkpoint} is not in a run folder with a run.json; playing it as experiment "
               f"{args.experiment or 'full'} at preset {args.preset or DEFAULT_PRESET}", file=sys.stderr)  # fmt: skip
     experiment, preset, seed = found or (EXPERIMENTS["full"], PRESETS[DEFAULT_PRESET], 0)
     experiment = EXPERIMENTS[args.experiment] if args.experiment else experiment
     preset = PRESETS[args.preset] if args.preset else preset
-    seed = seed if args.seed is None else args.seed
-    for path in render_policy(checkpoint, experiment, preset, Path(args.out), steps=args.steps, seed=seed,
+    return experiment, preset, seed if args.seed is None else args.seed
+
+
+def cmd_render(args) -> int:
+    from repro.experiments.rendering import render_policy
+
+    experiment, preset, seed = _checkpoint_run(args, "render")
+    for path in render_policy(Path(args.checkpoint), experiment, preset, Path(args.out), steps=args.steps, seed=seed,
                               stochastic=args.stochastic, best_of=args.best_of):  # fmt: skip
         print(path)
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from repro.experiments.rendering import inspect_policy
+
+    experiment, preset, seed = _checkpoint_run(args, "inspect")
+    print(inspect_policy(Path(args.checkpoint), experiment, preset, robots=args.robots, seed=seed, steps=args.steps,
+                         stochastic=not args.mean_actions, log=lambda line: print(line, file=sys.stderr)))  # fmt: skip
     return 0
 
 
@@ -371,17 +387,28 @@ def build_parser() -> argparse.ArgumentParser:
                          "--set/--robot variants (study_BASE.png, .md) against their untrained floors")  # fmt: skip
     figures.set_defaults(func=cmd_figures)
 
+    def checkpoint_options(command) -> None:
+        command.add_argument("--checkpoint", required=True)
+        command.add_argument("--experiment", choices=list(EXPERIMENTS), help="default: the checkpoint's run folder's")
+        command.add_argument("--preset", choices=list(PRESETS), help="default: the checkpoint's run folder's")
+        command.add_argument("--steps", type=count(1), default=None, help="control steps to play (default: one episode)")
+        command.add_argument("--seed", type=count(0), default=None, help="default: the checkpoint's run's seed")
+
     render = commands.add_parser("render", help="play a checkpoint headless: filmstrip PNG and GIF")
-    render.add_argument("--checkpoint", required=True)
-    render.add_argument("--experiment", choices=list(EXPERIMENTS), help="default: the checkpoint's run folder's")
-    render.add_argument("--preset", choices=list(PRESETS), help="default: the checkpoint's run folder's")
+    checkpoint_options(render)
     render.add_argument("--out", default="figures")
-    render.add_argument("--steps", type=count(1), default=None, help="control steps to play (default: one episode)")
-    render.add_argument("--seed", type=count(0), default=None, help="default: the checkpoint's run's seed")
     render.add_argument("--stochastic", action="store_true", help="sample actions as in training (default: mean)")
     render.add_argument("--best-of", type=count(1), default=1, metavar="N",
                         help="play the robots of N seeds from --seed and draw the one that gets furthest")  # fmt: skip
     render.set_defaults(func=cmd_render)
+
+    inspect = commands.add_parser("inspect", help="play a checkpoint's robots: which condition of each skill holds "
+                                  "in the states they reach")  # fmt: skip
+    checkpoint_options(inspect)
+    inspect.add_argument("--robots", type=count(1), default=8, help="robots to play, one episode each (default 8)")
+    inspect.add_argument("--mean-actions", action="store_true", help="the policy's mean action (default: sampled "
+                         "as in training)")  # fmt: skip
+    inspect.set_defaults(func=cmd_inspect)
 
     timing = commands.add_parser("bench", help="simulation throughput vs the naive PyBullet baseline, one run",
                                  description=bench.__doc__.split("\n\n")[0])  # fmt: skip

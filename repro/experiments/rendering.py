@@ -1,10 +1,12 @@
-"""What the robot learned: play a checkpoint headless, save a filmstrip of each skill's first pass and a GIF."""
+"""What the robot learned: play a checkpoint headless, save a filmstrip of each skill's first pass and a GIF, or
+tabulate which condition of each skill holds in the states its robots reach (`inspect_policy`)."""
 
 from __future__ import annotations
 
 import dataclasses
 import os
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -77,13 +79,15 @@ def check_checkpoint(checkpoint: Path) -> None:
 @dataclasses.dataclass
 class Played:
     """One robot's episode: the seed, the skills it passed (in order) and the step of each first pass, its best
-    reward per skill, and (when rendered) the filmstrip moments and the GIF frames."""
+    reward per skill, (when rendered) the filmstrip moments and the GIF frames, and (when asked) each skill's terms
+    at its best step."""
 
     seed: int
     passes: dict[str, int]
     best: dict[str, float]
     moments: list[tuple[str, int, np.ndarray]]
     frames: list[np.ndarray]
+    terms: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
 
     @property
     def score(self) -> tuple[int, float]:
@@ -91,9 +95,10 @@ class Played:
         return len(self.passes), sum(self.best.values())
 
 
-def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool) -> Played:
-    """Play one episode of one robot from the start pose of `seed`; frames only if `render`."""
+def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, terms: bool = False) -> Played:
+    """Play one episode of one robot from the start pose of `seed`; frames only if `render`, skill terms if `terms`."""
     from repro.envs.icub_env import ICubDevelopEnv
+    from repro.rewards.skills import skill_terms
 
     torch.manual_seed(seed)  # sampled actions replay with the same seed, rendered or not
     env = ICubDevelopEnv(plan.env, reward=make_reward(plan.reward), render_mode="rgb_array" if render else None)
@@ -110,8 +115,12 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool) -
             action = player.get_action(torch.from_numpy(obs[None]), is_deterministic=not stochastic)
         obs, _, terminated, truncated, info = env.step(np.clip(action.numpy().reshape(-1), -1, 1))
         rewards = info.get("skill_rewards", {})
-        for skill, value in rewards.items():
-            played.best[skill] = max(played.best.get(skill, 0.0), float(value))
+        improved = [s for s, value in rewards.items() if float(value) > played.best.get(s, -1.0)]
+        for skill in improved:
+            played.best[skill] = float(rewards[skill])
+        if terms and improved:
+            of_state = skill_terms(env.state)
+            played.terms.update({s: {t: float(v[0]) for t, v in of_state[s].items()} for s in improved})
         newly = [s for s, r in rewards.items() if s not in played.passes and r >= passing_scores[s]]
         for skill in newly:
             played.passes[skill] = step
@@ -125,6 +134,25 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool) -
             break
     env.close()
     return played
+
+
+def _load(checkpoint: Path, experiment: Experiment, preset: Preset, seed: int):
+    """(player, plan) of a checkpoint played in `experiment`'s environment at `preset`."""
+    from repro.experiments.runs import quiet_output
+
+    check_checkpoint(checkpoint)
+    # PyBullet prints its build time when it loads, rl_games the network it builds and the file it reads.
+    with quiet_output(Path(os.devnull)):
+        from repro.experiments.evaluation import load_policy
+        from repro.experiments.plan import RunPlan
+
+        plan = RunPlan(experiment, preset, seed)
+        try:
+            return load_policy(plan, checkpoint), plan
+        except RuntimeError as error:  # load_state_dict: the weights do not fit the preset's network
+            reason = str(error).strip().splitlines()[0]
+            raise CheckpointError(f"{checkpoint} does not fit the network of preset {preset.name!r} (pass the "
+                                  f"--preset it was trained at): {reason}") from None  # fmt: skip
 
 
 def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_dir: Path,
@@ -146,19 +174,7 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
 
     from repro.experiments.runs import quiet_output
 
-    check_checkpoint(checkpoint)
-    # PyBullet prints its build time when it loads, rl_games the network it builds and the file it reads.
-    with quiet_output(Path(os.devnull)):
-        from repro.experiments.evaluation import load_policy
-        from repro.experiments.plan import RunPlan
-
-        plan = RunPlan(experiment, preset, seed)
-        try:
-            player = load_policy(plan, checkpoint)
-        except RuntimeError as error:  # load_state_dict: the weights do not fit the preset's network
-            reason = str(error).strip().splitlines()[0]
-            raise CheckpointError(f"{checkpoint} does not fit the network of preset {preset.name!r} (pass the "
-                                  f"--preset it was trained at): {reason}") from None  # fmt: skip
+    player, plan = _load(checkpoint, experiment, preset, seed)
     steps = steps or plan.episode_steps
     seeds = range(seed, seed + best_of)
     chosen = seed
@@ -191,3 +207,34 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     gif = out_dir / "learned_actions.gif"
     iio.imwrite(gif, np.stack(played.frames), duration=1000 / GIF_FPS, loop=0)
     return [strip, gif]
+
+
+def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, robots: int = 8, seed: int = 0,
+                   steps: int | None = None, stochastic: bool = True,
+                   log: Callable[[str], None] | None = None) -> str:  # fmt: skip
+    """Which condition of each skill holds in the states a checkpoint's robots reach (Markdown).
+
+    The robots of seeds `seed` .. `seed + robots - 1` each play one episode (sampled actions, as in training, by
+    default); at each robot's best step for a skill, that skill's terms (`repro.rewards.skills.SKILL_TERMS_OF`) are
+    read. The table gives, per skill, the median best reward, how many robots pass, and the median of each term
+    there: the lowest term is what keeps the skill from passing.
+    """
+    player, plan = _load(checkpoint, experiment, preset, seed)
+    steps = steps or plan.episode_steps
+    played = []
+    for s in range(seed, seed + robots):
+        played.append(_play(player, plan, s, steps, stochastic, render=False, terms=True))
+        if log:
+            log(f"robot {len(played)}/{robots} (seed {s}): passed {', '.join(played[-1].passes) or 'nothing'}")
+    lines = ["| skill | median best | robots passing | terms at each robot's best step (median; lowest first) |",
+             "|---|---|---|---|"]  # fmt: skip
+    for skill, score in plan.passing_scores.items():
+        best = float(np.median([p.best.get(skill, 0.0) for p in played]))
+        passing = sum(skill in p.passes for p in played)
+        names = played[0].terms.get(skill, {})
+        medians = {t: float(np.median([p.terms[skill][t] for p in played if skill in p.terms])) for t in names}
+        terms = ", ".join(f"{t} {v:.2f}" for t, v in sorted(medians.items(), key=lambda item: item[1]))
+        lines.append(f"| {skill.replace('_', ' ')} | {best:.2f} (passes at {score:g}) | {passing}/{robots} | {terms} |")
+    actions = "sampled actions" if stochastic else "mean actions"
+    return "\n".join([f"{experiment.name}, checkpoint {checkpoint}, {robots} robots (seeds {seed}-{seed + robots - 1}), "
+                      f"{actions}, {steps} steps:", "", *lines, ""])  # fmt: skip

@@ -325,61 +325,105 @@ def _forward(p: Posture, speed: float) -> np.ndarray:
     return tolerance(p.forward_speed, (speed, np.inf), margin=speed)  # 0.1 standing still
 
 
-def roll_over_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+def roll_over_terms(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str, np.ndarray]:
     """Supine -> prone: the chest faces the ground (0.1 on the back, about 0.67 on the side or upright)."""
-    return _faces_ground(p, margin_to=SUPINE_FACING_UP)
+    return {"faces_ground": _faces_ground(p, margin_to=SUPINE_FACING_UP)}
 
 
-def kneel_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+def kneel_terms(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str, np.ndarray]:
     """Prone -> hands and knees: facing down, pelvis and shoulders lifted to their hands-and-knees heights.
 
     Prone already faces down, so the facing term's margin is free; it reaches an upright chest (0.1 there), so that
     sitting or kneeling upright with the hands or knees down does not pass as being on hands and knees.
     """
-    return _geometric_mean(
-        _faces_ground(p, margin_to=UPRIGHT_FACING_UP),
-        _band(p.pelvis_height, body.hands_knees_pelvis_height, body.prone_pelvis_height),
-        _band(p.shoulder_height, body.hands_knees_shoulder_height, body.prone_shoulder_height),
-        tolerance(p.hands_knees_contacts, (HANDS_KNEES_SUPPORTS, HANDS_KNEES_SUPPORTS), margin=HANDS_KNEES_SUPPORTS),
-    )
+    return {
+        "faces_ground": _faces_ground(p, margin_to=UPRIGHT_FACING_UP),
+        "pelvis_height": _band(p.pelvis_height, body.hands_knees_pelvis_height, body.prone_pelvis_height),
+        "shoulder_height": _band(p.shoulder_height, body.hands_knees_shoulder_height, body.prone_shoulder_height),
+        "hands_and_knees_down": tolerance(p.hands_knees_contacts, (HANDS_KNEES_SUPPORTS, HANDS_KNEES_SUPPORTS),
+                                          margin=HANDS_KNEES_SUPPORTS),  # fmt: skip
+    }
 
 
-def crouch_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+def crouch_terms(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str, np.ndarray]:
     """Upright torso with the legs brought forward and close, on the feet (a squat).
 
     The shins must stand up (feet under the knees): without it, sitting with straight legs stretched forward
     (upright torso, thighs forward and together) would pass as a crouch.
     """
-    return _geometric_mean(
-        _upright(p),
-        tolerance(p.thigh_forward, (THIGH_FORWARD_MIN, 1.0), margin=THIGH_FORWARD_MIN),  # 0.1 thighs vertical
-        tolerance(p.shin_up, (SHIN_UP_MIN, 1.0), margin=SHIN_UP_MIN),  # 0.1 shins flat, as on hands and knees
-        tolerance(p.knee_separation, (0.0, body.knees_close_max), margin=body.hip_width),
-        _feet_only(p, body),
-    )
+    return {
+        "upright": _upright(p),
+        "thighs_forward": tolerance(p.thigh_forward, (THIGH_FORWARD_MIN, 1.0), margin=THIGH_FORWARD_MIN),  # 0.1 vertical
+        "shins_up": tolerance(p.shin_up, (SHIN_UP_MIN, 1.0), margin=SHIN_UP_MIN),  # 0.1 flat, as on hands and knees
+        "knees_close": tolerance(p.knee_separation, (0.0, body.knees_close_max), margin=body.hip_width),
+        "feet_only": _feet_only(p, body),
+    }
+
+
+def crawl_terms(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, kneel: np.ndarray | None = None
+                ) -> dict[str, np.ndarray]:  # fmt: skip
+    """Forward on arms and legs: the hands-and-knees pose (kneel; `kneel` may pass it if already computed), moving
+    forward at `CRAWL_SPEED` or faster."""
+    return {"kneel": kneel_of(p, body) if kneel is None else kneel, "forward_speed": _forward(p, CRAWL_SPEED)}
+
+
+def stand_terms(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str, np.ndarray]:
+    """Up on the feet: pelvis near its standing height, spine upright, only the feet touching."""
+    lower = STAND_HEIGHT_FRACTION * body.stand_pelvis_height
+    return {
+        "pelvis_up": tolerance(p.pelvis_height, (lower, np.inf), margin=lower - body.crouch_pelvis_height),
+        "upright": _upright(p),
+        "feet_only": _feet_only(p, body),
+    }
+
+
+def walk_terms(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, stand: np.ndarray | None = None
+               ) -> dict[str, np.ndarray]:  # fmt: skip
+    """Forward on two legs: standing (`stand` may pass it if already computed), moving forward at `WALK_SPEED` or
+    faster."""
+    return {"stand": stand_of(p, body) if stand is None else stand, "forward_speed": _forward(p, WALK_SPEED)}
+
+
+# Each skill's conditions: a pose skill is their geometric mean, a motion skill (its pose x its speed) their product.
+SKILL_TERMS_OF: dict[str, Callable[[Posture, BodyGeometry], dict[str, np.ndarray]]] = {
+    "roll_over": roll_over_terms,
+    "kneel": kneel_terms,
+    "crouch": crouch_terms,
+    "crawl": crawl_terms,
+    "stand": stand_terms,
+    "walk": walk_terms,
+}
+MOTION_SKILLS = ("crawl", "walk")
+
+
+def combine(skill: str, terms: dict[str, np.ndarray]) -> np.ndarray:
+    """A skill's reward from its terms (`SKILL_TERMS_OF`)."""
+    values = list(terms.values())
+    return values[0] * values[1] if skill in MOTION_SKILLS else _geometric_mean(*values)
+
+
+def roll_over_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+    return combine("roll_over", roll_over_terms(p, body))
+
+
+def kneel_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+    return combine("kneel", kneel_terms(p, body))
+
+
+def crouch_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
+    return combine("crouch", crouch_terms(p, body))
 
 
 def crawl_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, kneel: np.ndarray | None = None) -> np.ndarray:
-    """Forward on arms and legs: the hands-and-knees pose, moving forward at `CRAWL_SPEED` or faster.
-
-    `kneel` may pass `kneel_of(p, body)` if it is already computed.
-    """
-    return (kneel_of(p, body) if kneel is None else kneel) * _forward(p, CRAWL_SPEED)
+    return combine("crawl", crawl_terms(p, body, kneel))
 
 
 def stand_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
-    """Up on the feet: pelvis near its standing height, spine upright, only the feet touching."""
-    lower = STAND_HEIGHT_FRACTION * body.stand_pelvis_height
-    height = tolerance(p.pelvis_height, (lower, np.inf), margin=lower - body.crouch_pelvis_height)
-    return _geometric_mean(height, _upright(p), _feet_only(p, body))
+    return combine("stand", stand_terms(p, body))
 
 
 def walk_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, stand: np.ndarray | None = None) -> np.ndarray:
-    """Forward on two legs: standing, moving forward at `WALK_SPEED` or faster.
-
-    `stand` may pass `stand_of(p, body)` if it is already computed.
-    """
-    return (stand_of(p, body) if stand is None else stand) * _forward(p, WALK_SPEED)
+    return combine("walk", walk_terms(p, body, stand))
 
 
 SKILLS_OF_POSTURE: dict[str, Callable[[Posture, BodyGeometry], np.ndarray]] = {
@@ -410,3 +454,11 @@ def skill_rewards(state: RobotState) -> dict[str, np.ndarray]:
     measured once)."""
     body = body_geometry(state.robot)
     return skill_rewards_of(posture(state, body), body)
+
+
+def skill_terms(state: RobotState) -> dict[str, dict[str, np.ndarray]]:
+    """Every skill's terms (N,) of a state (`SKILL_TERMS_OF`), for its robot model's geometry: which condition of a
+    skill holds and which does not, in the states robots reach."""
+    body = body_geometry(state.robot)
+    p = posture(state, body)
+    return {skill: terms(p, body) for skill, terms in SKILL_TERMS_OF.items()}

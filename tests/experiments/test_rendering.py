@@ -4,21 +4,29 @@ import dataclasses
 
 import imageio.v3 as iio
 import numpy as np
+import pytest
 
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
-from repro.experiments.rendering import render_policy
+from repro.experiments.rendering import inspect_policy, render_policy
 from repro.experiments.training import train
+from repro.rewards import skills
+
+PRESET = dataclasses.replace(SMOKE, episodes=1)
 
 
-def test_render_writes_a_filmstrip_and_a_gif(tmp_path):
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """(plan, checkpoint) of a one-episode smoke run."""
+    plan = RunPlan(EXPERIMENTS["full"], PRESET, seed=0, results_dir=tmp_path_factory.mktemp("results"))
+    train(plan, progress=False)
+    return plan, plan.checkpoint_dir / "episode0001.pth"
+
+
+def test_render_writes_a_filmstrip_and_a_gif(tmp_path, trained):
     """A one-episode smoke checkpoint renders with PyBullet's CPU renderer into images that show something."""
-    preset = dataclasses.replace(SMOKE, episodes=1)
-    spec = RunPlan(EXPERIMENTS["full"], preset, seed=0, results_dir=tmp_path / "results")
-    train(spec, progress=False)
-    checkpoint = spec.checkpoint_dir / "episode0001.pth"
-    strip, gif = render_policy(checkpoint, EXPERIMENTS["full"], preset, tmp_path / "out", steps=12)
+    strip, gif = render_policy(trained[1], EXPERIMENTS["full"], PRESET, tmp_path / "out", steps=12)
     image = iio.imread(strip)
     assert image.ndim == 3 and image.shape[0] > 100 and image[..., :3].std() > 10  # not a blank canvas
     frames = iio.imread(gif, index=None)
@@ -27,21 +35,36 @@ def test_render_writes_a_filmstrip_and_a_gif(tmp_path):
     assert first.std() > 5 and not np.all(first == first[0, 0])
 
 
-def test_best_of_replays_the_furthest_robot_exactly(tmp_path):
+def test_best_of_replays_the_furthest_robot_exactly(tmp_path, trained):
     """A seed fixes a robot's episode: played without and with rendering it passes the same skills at the same
     steps with the same best rewards, so `best_of` can pick unrendered and draw the replay; frames are large."""
     from repro.envs.render import FRAME_SIZE
     from repro.experiments.evaluation import load_policy
     from repro.experiments.rendering import _play
 
-    preset = dataclasses.replace(SMOKE, episodes=1)
-    plan = RunPlan(EXPERIMENTS["full"], preset, seed=0, results_dir=tmp_path / "results")
-    train(plan, progress=False)
-    checkpoint = plan.checkpoint_dir / "episode0001.pth"
+    plan, checkpoint = trained
     player = load_policy(plan, checkpoint)
     quiet = _play(player, plan, 3, 20, stochastic=True, render=False)
     drawn = _play(player, plan, 3, 20, stochastic=True, render=True)
     assert (quiet.passes, quiet.best) == (drawn.passes, drawn.best) and not quiet.frames
     assert drawn.moments[0][2].shape == (FRAME_SIZE[1], FRAME_SIZE[0], 3)
-    strip, gif = render_policy(checkpoint, EXPERIMENTS["full"], preset, tmp_path / "out", steps=12, best_of=2)
+    strip, gif = render_policy(checkpoint, EXPERIMENTS["full"], PRESET, tmp_path / "out", steps=12, best_of=2)
     assert strip.is_file() and gif.is_file()
+
+
+def test_inspect_reads_each_skills_terms_at_its_best_step(trained):
+    """The terms recorded for a skill are those of the step with its best reward: they combine to that reward. The
+    table has one row per skill listing its terms."""
+    from repro.experiments.evaluation import load_policy
+    from repro.experiments.rendering import _play
+
+    plan, checkpoint = trained
+    played = _play(load_policy(plan, checkpoint), plan, 1, 15, stochastic=True, render=False, terms=True)
+    assert tuple(played.terms) == skills.SKILL_NAMES
+    for skill, terms in played.terms.items():
+        combined = skills.combine(skill, {t: np.array([v]) for t, v in terms.items()})[0]
+        assert combined == pytest.approx(played.best[skill], abs=1e-6)
+    text = inspect_policy(checkpoint, EXPERIMENTS["full"], PRESET, robots=2, steps=10)
+    rows = [line for line in text.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert [row.split(" | ")[0][2:] for row in rows] == [s.replace("_", " ") for s in skills.SKILL_NAMES]
+    assert "pelvis_height" in rows[1] and "/2 |" in rows[1]

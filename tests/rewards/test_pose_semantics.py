@@ -170,3 +170,19 @@ def test_real_states_vectorize(poses):
         alone = S.skill_rewards(state)
         for skill in S.SKILL_NAMES:
             assert together[skill][i] == alone[skill][0]
+
+
+def test_skill_terms_say_which_condition_is_missing(poses):
+    """Each skill's terms combine to its reward; lying prone, kneel misses exactly its two heights (0.1 each, the
+    margin's value) and faces the ground; on hands and knees every kneel term holds."""
+    for pose in poses.values():
+        terms, rewards = S.skill_terms(pose.state), S.skill_rewards(pose.state)
+        assert tuple(terms) == S.SKILL_NAMES
+        for skill in S.SKILL_NAMES:
+            assert all(0.0 <= t[0] <= 1.0 for t in terms[skill].values())
+            assert S.combine(skill, terms[skill])[0] == pytest.approx(rewards[skill][0], abs=1e-12)
+    prone = S.skill_terms(poses["prone"].state)["kneel"]
+    assert prone["faces_ground"][0] == pytest.approx(1.0)
+    assert prone["pelvis_height"][0] == pytest.approx(S.VALUE_AT_MARGIN, abs=0.03)
+    assert prone["shoulder_height"][0] == pytest.approx(S.VALUE_AT_MARGIN, abs=0.03)
+    assert min(t[0] for t in S.skill_terms(poses["hands_and_knees"].state)["kneel"].values()) >= 0.9
