@@ -16,7 +16,7 @@ from repro.envs.pool import available_cores
 from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
-from repro.experiments.registry import EXPERIMENTS
+from repro.experiments.registry import CAMPAIGN_SEEDS, DEFAULT_CAMPAIGN_SEEDS, EXPERIMENTS, campaign
 
 if TYPE_CHECKING:
     from repro.experiments.plan import RunPlan
@@ -262,11 +262,15 @@ def cmd_run(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    """Every training experiment, then every deployment test; finished runs are skipped, unfinished resumed."""
+    """The campaign (`registry.campaign`): every experiment at its seeds, the deployment tests after each round's
+    full run; finished runs are skipped, unfinished resumed."""
     args.resume = True
-    for experiment in EXPERIMENTS.training + EXPERIMENTS.deployment:
+    first = args.seed
+    plan = campaign(first, args.seeds)
+    for k, (experiment, seed) in enumerate(plan, 1):
+        args.seed = seed
         meta, _ = run_one(args, experiment.name)
-        print(f"{experiment.name}: {meta['status']}", file=sys.stderr)
+        print(f"[{k}/{len(plan)}] {experiment.name} seed {seed}: {meta['status']}", file=sys.stderr)
     return 0
 
 
@@ -373,8 +377,12 @@ def build_parser() -> argparse.ArgumentParser:
     training_options(run)
     run.set_defaults(func=cmd_run)
 
-    reproduce = commands.add_parser("reproduce", help="every experiment, then the deployment tests")
+    reproduce = commands.add_parser("reproduce", help="the campaign: every experiment at its seeds (full "
+                                    f"{CAMPAIGN_SEEDS['full']}, others {DEFAULT_CAMPAIGN_SEEDS}), with the deployment "
+                                    "tests; resumable")  # fmt: skip
     training_options(reproduce)
+    reproduce.add_argument("--seeds", type=count(1), help="seeds per experiment, from --seed on (default: full "
+                           f"{CAMPAIGN_SEEDS['full']}, every other {DEFAULT_CAMPAIGN_SEEDS})")  # fmt: skip
     reproduce.set_defaults(func=cmd_reproduce)
 
     figures = commands.add_parser("figures", help="redraw figures/ from results/ only")

@@ -85,3 +85,26 @@ for _experiment in (
                clamp=False, evaluates="full"),  # fmt: skip
 ):
     EXPERIMENTS.add(_experiment)
+
+# The campaign (`repro reproduce`): how many seeds each experiment trains (full 3, every other 2; a deployment test
+# plays full's policy of each seed full has), and in what order.
+CAMPAIGN_SEEDS = {"full": 3}
+DEFAULT_CAMPAIGN_SEEDS = 2
+
+
+def campaign(first_seed: int = 0, seeds: int | None = None) -> list[tuple[Experiment, int]]:
+    """(experiment, seed) pairs in the order `repro reproduce` runs them: in rounds of one seed each, so a stopped
+    campaign has whole rounds; within a round the method first, then the untrained floors, the ablations and the
+    deployment tests of that round's full policy. `seeds` gives every experiment that many seeds instead."""
+
+    def count(experiment: Experiment) -> int:
+        if seeds is not None:
+            return seeds
+        return CAMPAIGN_SEEDS.get(experiment.evaluates or experiment.name, DEFAULT_CAMPAIGN_SEEDS)
+
+    method = EXPERIMENTS.tagged("method")
+    floors = [e for e in EXPERIMENTS.training if not e.updates]
+    ablations = [e for e in EXPERIMENTS.training if e.updates and e not in method]
+    order = [*method, *floors, *ablations, *EXPERIMENTS.deployment]
+    rounds = max(count(e) for e in order)
+    return [(e, first_seed + r) for r in range(rounds) for e in order if r < count(e)]

@@ -8,7 +8,7 @@ import pytest
 
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_preset
-from repro.experiments.registry import EXPERIMENTS, Experiment, Registry
+from repro.experiments.registry import EXPERIMENTS, Experiment, Registry, campaign
 from repro.experiments.training import rl_games_params
 
 TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp", "untrained",
@@ -121,3 +121,34 @@ def test_cli_unknown_name_exits_2_with_the_valid_names(args):
     out = run_cli(*args)
     assert out.returncode == 2
     assert "invalid choice" in out.stderr and ("deploy-no-clamp" in out.stderr or "smoke" in out.stderr)
+
+
+def test_campaign_runs_whole_rounds_of_seeds():
+    """Full gets 3 seeds and every other experiment 2, in rounds: each round starts with full, then its floors,
+    and ends with the deployment tests of that round's full policy; every experiment and seed appears once."""
+    plan = [(e.name, seed) for e, seed in campaign()]
+    assert len(plan) == len(set(plan)) == 3 + 3 * len(EXPERIMENTS.deployment) + 2 * (len(EXPERIMENTS.training) - 1)
+    for seed in (0, 1, 2):
+        round_ = [name for name, s in plan if s == seed]
+        assert round_[0] == "full"
+        assert round_[-len(EXPERIMENTS.deployment):] == [e.name for e in EXPERIMENTS.deployment]
+    assert [name for name, s in plan if s == 2] == ["full", *(e.name for e in EXPERIMENTS.deployment)]
+    assert plan[1][0] == "untrained"  # the floor comes right after the method
+    assert [seed for _, seed in campaign(first_seed=5, seeds=1)] == [5] * len(EXPERIMENTS)
+
+
+def test_reproduce_runs_the_campaign_in_order_resuming(monkeypatch, capsys):
+    """`repro reproduce` asks for each (experiment, seed) of the campaign in order, always resuming (the runs
+    themselves are the training tests' subject); `--seed` moves the seeds and `--seeds` sets their number."""
+    from repro import cli
+
+    calls = []
+
+    def record(args, name):
+        calls.append((name, args.seed, args.resume))
+        return {"status": "finished"}, None
+
+    monkeypatch.setattr(cli, "run_one", record)
+    assert cli.main(["reproduce", "--preset", "smoke", "--seed", "3", "--seeds", "2"]) == 0
+    assert calls == [(e.name, seed, True) for e, seed in campaign(first_seed=3, seeds=2)]
+    assert f"[{len(calls)}/{len(calls)}] deploy-no-clamp seed 4: finished" in capsys.readouterr().err
