@@ -80,7 +80,8 @@ def check_checkpoint(checkpoint: Path) -> None:
 class Played:
     """One robot's episode: the seed, the skills it passed (in order) and the step of each first pass, its best
     reward per skill, (when rendered) the filmstrip moments and the GIF frames, and (when asked) each skill's terms
-    at its best step."""
+    at its best step, the steps spent in each named pose (`repro.rewards.poses`) in the episode's second half (after
+    the clamp ramp) and the last step's pose."""
 
     seed: int
     passes: dict[str, int]
@@ -88,6 +89,8 @@ class Played:
     moments: list[tuple[str, int, np.ndarray]]
     frames: list[np.ndarray]
     terms: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    poses: dict[str, int] = dataclasses.field(default_factory=dict)
+    final_pose: str | None = None
 
     @property
     def score(self) -> tuple[int, float]:
@@ -98,6 +101,7 @@ class Played:
 def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, terms: bool = False) -> Played:
     """Play one episode of one robot from the start pose of `seed`; frames only if `render`, skill terms if `terms`."""
     from repro.envs.icub_env import ICubDevelopEnv
+    from repro.rewards.poses import pose_names
     from repro.rewards.skills import skill_terms
 
     torch.manual_seed(seed)  # sampled actions replay with the same seed, rendered or not
@@ -121,6 +125,10 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, t
         if terms and improved:
             of_state = skill_terms(env.state)
             played.terms.update({s: {t: float(v[0]) for t, v in of_state[s].items()} for s in improved})
+        if terms:
+            played.final_pose = pose_names(env.state)[0]
+            if step > steps // 2:
+                played.poses[played.final_pose] = played.poses.get(played.final_pose, 0) + 1
         newly = [s for s, r in rewards.items() if s not in played.passes and r >= passing_scores[s]]
         for skill in newly:
             played.passes[skill] = step
@@ -217,8 +225,11 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
     The robots of seeds `seed` .. `seed + robots - 1` each play one episode (sampled actions, as in training, by
     default); at each robot's best step for a skill, that skill's terms (`repro.rewards.skills.SKILL_TERMS_OF`) are
     read. The table gives, per skill, the median best reward, how many robots pass, and the median of each term
-    there: the lowest term is what keeps the skill from passing.
+    there: the lowest term is what keeps the skill from passing. A second table says where the robots are: the
+    share of robot-steps in each named pose in the episode's second half, and how many robots end in each.
     """
+    from repro.rewards.poses import POSE_NAMES
+
     player, plan = _load(checkpoint, experiment, preset, seed)
     steps = steps or plan.episode_steps
     played = []
@@ -235,6 +246,13 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
         medians = {t: float(np.median([p.terms[skill][t] for p in played if skill in p.terms])) for t in names}
         terms = ", ".join(f"{t} {v:.2f}" for t, v in sorted(medians.items(), key=lambda item: item[1]))
         lines.append(f"| {skill.replace('_', ' ')} | {best:.2f} (passes at {score:g}) | {passing}/{robots} | {terms} |")
+    total = sum(sum(p.poses.values()) for p in played)
+    lines += ["", "| pose | share of robot-steps in the episode's second half | robots ending in it |", "|---|---|---|"]
+    for pose in POSE_NAMES:
+        share = sum(p.poses.get(pose, 0) for p in played) / max(total, 1)
+        ending = sum(p.final_pose == pose for p in played)
+        if share or ending:
+            lines.append(f"| {pose.replace('_', ' ')} | {share:.0%} | {ending}/{robots} |")
     actions = "sampled actions" if stochastic else "mean actions"
     return "\n".join([f"{experiment.name}, checkpoint {checkpoint}, {robots} robots (seeds {seed}-{seed + robots - 1}), "
                       f"{actions}, {steps} steps:", "", *lines, ""])  # fmt: skip

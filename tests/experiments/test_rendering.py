@@ -12,6 +12,7 @@ from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.rendering import inspect_policy, render_policy
 from repro.experiments.training import train
 from repro.rewards import skills
+from repro.rewards.poses import POSE_NAMES
 
 PRESET = dataclasses.replace(SMOKE, episodes=1)
 
@@ -65,6 +66,11 @@ def test_inspect_reads_each_skills_terms_at_its_best_step(trained):
         combined = skills.combine(skill, {t: np.array([v]) for t, v in terms.items()})[0]
         assert combined == pytest.approx(played.best[skill], abs=1e-6)
     text = inspect_policy(checkpoint, EXPERIMENTS["full"], PRESET, robots=2, steps=10)
-    rows = [line for line in text.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    skill_table, pose_table = text.split("\n\n")[1:3]
+    rows = [line for line in skill_table.splitlines() if "---" not in line][1:]
     assert [row.split(" | ")[0][2:] for row in rows] == [s.replace("_", " ") for s in skills.SKILL_NAMES]
     assert "pelvis_height" in rows[1] and "/2 |" in rows[1]
+    assert played.final_pose in POSE_NAMES and sum(played.poses.values()) == 15 - 15 // 2  # the second half
+    poses = [line for line in pose_table.splitlines() if "---" not in line][1:]
+    assert {row.split(" | ")[0][2:] for row in poses} <= {p.replace("_", " ") for p in POSE_NAMES}
+    assert sum(int(row.split(" | ")[2].split("/")[0]) for row in poses) == 2  # every robot ends in one pose

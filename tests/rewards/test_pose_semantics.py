@@ -186,3 +186,15 @@ def test_skill_terms_say_which_condition_is_missing(poses):
     assert prone["pelvis_height"][0] == pytest.approx(S.VALUE_AT_MARGIN, abs=0.03)
     assert prone["shoulder_height"][0] == pytest.approx(S.VALUE_AT_MARGIN, abs=0.03)
     assert min(t[0] for t in S.skill_terms(poses["hands_and_knees"].state)["kneel"].values()) >= 0.9
+
+
+def test_canonical_poses_get_their_own_names(poses, poser):
+    """Every canonical pose and look-alike is named as what it is (moving poses by their pose)."""
+    from repro.rewards.poses import pose_names
+
+    expected = {"supine": "supine", "prone": "prone", "hands_and_knees": "hands_and_knees",
+                "crawling": "hands_and_knees", "crouch": "squatting", "standing": "standing", "walking": "standing"}
+    named = {name: pose_names(pose.state)[0] for name, pose in poses.items()}
+    assert named == expected
+    for look_alike in ("sitting", "kneeling_upright", "on_the_side"):
+        assert pose_names(getattr(poser, look_alike)().state) == [look_alike]
