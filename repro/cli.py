@@ -1,4 +1,4 @@
-"""The `repro` command: list, run, reproduce, figures, bench, render, inspect."""
+"""The `repro` command: list, status, run, reproduce, figures, bench, render, inspect."""
 
 from __future__ import annotations
 
@@ -250,6 +250,41 @@ def cmd_list(args) -> int:
     return 0
 
 
+def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) -> list[str]:
+    """One line per run of the campaign at `preset`: finished, how many episodes an unfinished one has, or not
+    started; then how many are finished."""
+    from repro.results import ResultsError, RunWriter, read_run, run_dir
+
+    lines, finished = [], 0
+    plan = campaign(0, seeds)
+    width = max(len(e.name) for e, _ in plan)
+    for experiment, seed in plan:
+        folder = run_dir(results_dir, experiment.name, preset, seed)
+        if not (folder / "run.json").is_file():
+            state = "not started"
+        else:
+            try:
+                meta = read_run(folder)
+                done = len(RunWriter(results_dir, experiment.name, preset, seed).completed_episodes())
+                planned = meta.get("config", {}).get("preset", {}).get("episodes", "?")
+                state = f"{meta['status']}, {done} of {planned} episodes"
+                finished += meta["status"] == "finished"
+            except ResultsError as error:
+                state = f"unreadable: {error}"
+        lines.append(f"{experiment.name:<{width}}  seed {seed}  {state}")
+    if all(line.endswith("not started") for line in lines):
+        found = sorted({f.name.rsplit("-seed", 1)[0] for f in Path(results_dir).glob("*/*-seed*") if f.is_dir()})
+        lines.append(f"no runs at preset {preset!r} in {results_dir}; presets with runs: {', '.join(found) or 'none'}")
+    lines.append(f"{finished} of {len(plan)} campaign runs finished at preset {preset} in {results_dir}; "
+                 "`repro reproduce` continues where they stopped")  # fmt: skip
+    return lines
+
+
+def cmd_status(args) -> int:
+    print("\n".join(campaign_status(Path(args.results), args.preset, args.seeds)))
+    return 0
+
+
 def cmd_run(args) -> int:
     meta, plan = run_one(args, args.name)
     print(f"{args.name}: {meta['status']}, {meta.get('steps_per_second') or 0:,.0f} robot-steps/s")
@@ -351,6 +386,11 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
 
     commands.add_parser("list", help="experiment names and presets, one line each").set_defaults(func=cmd_list)
+    status = commands.add_parser("status", help="the campaign's runs at a preset: finished, how far, not started")
+    status.add_argument("--preset", default=DEFAULT_PRESET, help=f"preset name (default {DEFAULT_PRESET})")
+    status.add_argument("--results", default=DEFAULT_RESULTS)
+    status.add_argument("--seeds", type=count(1), help="seeds per experiment (default: the campaign's)")
+    status.set_defaults(func=cmd_status)
 
     def training_options(p):
         p.add_argument("--preset", default=DEFAULT_PRESET, choices=list(PRESETS))

@@ -152,3 +152,22 @@ def test_reproduce_runs_the_campaign_in_order_resuming(monkeypatch, capsys):
     assert cli.main(["reproduce", "--preset", "smoke", "--seed", "3", "--seeds", "2"]) == 0
     assert calls == [(e.name, seed, True) for e, seed in campaign(first_seed=3, seeds=2)]
     assert f"[{len(calls)}/{len(calls)}] deploy-no-clamp seed 4: finished" in capsys.readouterr().err
+
+
+def test_status_lists_every_campaign_run(tmp_path):
+    """`repro status` gives each campaign run its state from the results folder, and names the presets that have
+    runs when the one asked for has none."""
+    from repro import cli
+    from repro.results import RunWriter
+
+    writer = RunWriter(tmp_path, "full", "smoke", 0)
+    writer.write_run({"status": "running", "num_robots": 2, "config": {"preset": {"episodes": 2}},
+                      "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
+                      "steps_per_second": None})  # fmt: skip
+    writer.append_episodes([{"episode": 0, "robot": 0, "skill": "roll_over", "max_reward": 0.5, "passed": False,
+                             "global_step": 64, "max_gated": 0.5, "first_pass_step": None}])  # fmt: skip
+    lines = cli.campaign_status(tmp_path, "smoke", seeds=1)
+    assert lines[0].split() == ["full", "seed", "0", "running,", "1", "of", "2", "episodes"]
+    assert len(lines) == len(EXPERIMENTS) + 1 and all(line.endswith("not started") for line in lines[1:-1])
+    assert lines[-1].startswith(f"0 of {len(EXPERIMENTS)} campaign runs finished at preset smoke")
+    assert "presets with runs: smoke" in cli.campaign_status(tmp_path, "cpu")[-2]
