@@ -39,6 +39,7 @@ TIMED_SECONDS = 5.0  # s of stepping per measured case
 QUICK_SECONDS = 0.4  # s per case with --quick (a test of the bench, not a measurement)
 WARMUP_STEPS = 5  # control steps before timing starts
 NAIVE_SETTLE_STEPS = 90  # control steps the naive robot lies still before timing (as SimulationConfig.settle_steps)
+LEARNER_EXPERIMENT = "no-clamp"  # full torque from the first step: the robots flail, as late in a training episode
 LEARNER_EPOCHS = 3  # rl_games epochs of the learner-share run; the first one is left out of the share
 QUICK_LEARNER_ROBOTS = 4
 QUICK_LEARNER_EPOCHS = 2
@@ -308,7 +309,11 @@ def _epoch_timer():
 
 
 def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOCHS) -> dict[str, Any]:
-    """The learner's share of wall time in a short rl_games training at the `cpu` preset (paper network)."""
+    """The learner's share of wall time in a short rl_games training at the `cpu` preset (paper network).
+
+    The robots flail at full torque from the first step (the `no-clamp` experiment): a training episode's first
+    epochs under the clamp's low torque, robots lying still, would time the cheapest part of the episode only.
+    """
     from rl_games.torch_runner import Runner
 
     from repro.experiments.plan import RunPlan
@@ -320,7 +325,7 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     _register_timed_env()
     timer = _epoch_timer()
     with tempfile.TemporaryDirectory() as folder:
-        plan = RunPlan(EXPERIMENTS.get_experiment("full"), preset, seed=0, results_dir=Path(folder))
+        plan = RunPlan(EXPERIMENTS.get_experiment(LEARNER_EXPERIMENT), preset, seed=0, results_dir=Path(folder))
         params = rl_games_params(plan)
         params["config"].update(max_epochs=epochs, train_dir=folder, env_name=BENCH_ENV_NAME)
         runner = Runner(algo_observer=timer)
@@ -331,7 +336,8 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     counted = timer.epochs[1:] or timer.epochs  # the first epoch carries one-time setup
     env_s, update_s, total_s = (sum(column) for column in zip(*counted, strict=True))
     robot_steps = preset.num_robots * preset.horizon_length * len(counted)
-    return {"preset": preset.name, "robots": preset.num_robots, "workers": workers, "units": list(preset.units),
+    return {"preset": preset.name, "experiment": LEARNER_EXPERIMENT, "robots": preset.num_robots, "workers": workers,
+            "units": list(preset.units),
             "horizon_length": preset.horizon_length, "minibatch_size": preset.minibatch_size,
             "mini_epochs": preset.ppo.mini_epochs, "epochs_counted": len(counted), "env_step_s": env_s,
             "update_s": update_s, "total_s": total_s, "learner_share": 1.0 - env_s / total_s,
@@ -458,7 +464,8 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         f"shared memory / pipes: {r['shm_over_pipe_random']:.3f}x",
         f"peak memory per robot: {r['memory_per_robot_mb']:.1f} MB (target <= {TARGET_MEMORY_PER_ROBOT:.0f} MB)"
         + _memory_model(results),
-        f"training ({results['learner']['preset']} preset, {results['learner']['robots']} robots, PPO included): "
+        f"training ({results['learner']['preset']} preset, {results['learner']['robots']} robots flailing "
+        f"({results['learner']['experiment']}), PPO included): "
         f"{results['learner']['robot_steps_per_s']:.0f} robot-steps/s = {r['train_over_naive']:.2f}x (a) contact "
         f"(target >= {TARGET_TRAIN_OVER_NAIVE}); learner share {r['learner_share']:.1%} "
         f"(target <= {TARGET_LEARNER_SHARE:.0%})",

@@ -211,7 +211,9 @@ def _run_plan(args, plan: RunPlan) -> dict:
         return _deploy(args, plan, trained)
     from repro.experiments.training import train
 
-    return train(plan, resume=args.resume, progress=not args.quiet, allow_code_change=args.allow_code_change)
+    fork_from = getattr(args, "fork_from", None)
+    return train(plan, resume=args.resume, progress=not args.quiet, allow_code_change=args.allow_code_change,
+                 fork_from=Path(fork_from) if fork_from else None)  # fmt: skip
 
 
 def _trained_checkpoint(args, plan) -> Path:
@@ -414,6 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("name", choices=list(EXPERIMENTS), metavar="NAME", help=f"one of: {', '.join(EXPERIMENTS)}")
     run.add_argument("--resume", action="store_true", help="continue an unfinished run from its last checkpoint")
     run.add_argument("--reward-graph", metavar="JSON", help="train with your own reward structure (see README)")
+    run.add_argument("--fork-from", metavar="RUN_FOLDER", help="start from the newest checkpoint of this "
+                     "unfinished run (its rows before it copied), to try a change (--set, --reward-graph) from its "
+                     "policy")  # fmt: skip
     training_options(run)
     run.set_defaults(func=cmd_run)
 
@@ -439,7 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
         command.add_argument("--checkpoint", required=True)
         command.add_argument("--experiment", choices=list(EXPERIMENTS), help="default: the checkpoint's run folder's")
         command.add_argument("--preset", choices=list(PRESETS), help="default: the checkpoint's run folder's")
-        command.add_argument("--steps", type=count(1), default=None, help="control steps to play (default: one episode)")
+        command.add_argument("--steps", type=count(1), default=None,
+                             help="control steps to play (default: one episode)")  # fmt: skip
         command.add_argument("--seed", type=count(0), default=None, help="default: the checkpoint's run's seed")
 
     render = commands.add_parser("render", help="play a checkpoint headless: filmstrip PNG and GIF")

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -180,7 +180,6 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from repro.experiments.runs import quiet_output
 
     player, plan = _load(checkpoint, experiment, preset, seed)
     steps = steps or plan.episode_steps
@@ -254,5 +253,5 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
         if share or ending:
             lines.append(f"| {pose.replace('_', ' ')} | {share:.0%} | {ending}/{robots} |")
     actions = "sampled actions" if stochastic else "mean actions"
-    return "\n".join([f"{experiment.name}, checkpoint {checkpoint}, {robots} robots (seeds {seed}-{seed + robots - 1}), "
-                      f"{actions}, {steps} steps:", "", *lines, ""])  # fmt: skip
+    title = f"{experiment.name}, checkpoint {checkpoint}, {robots} robots (seeds {seed}-{seed + robots - 1})"
+    return "\n".join([f"{title}, {actions}, {steps} steps:", "", *lines, ""])

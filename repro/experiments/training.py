@@ -10,6 +10,7 @@ import dataclasses
 import os
 import platform
 import random
+import shutil
 import subprocess
 import time
 from importlib import metadata
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import torch
 from rl_games.common.algo_observer import AlgoObserver
 from rl_games.torch_runner import Runner
@@ -26,7 +28,7 @@ from repro.experiments import checkpoints, runs
 from repro.experiments.plan import RunPlan
 from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder
 from repro.experiments.rlgames_adapter import ENV_NAME  # importing it registers the env with rl_games
-from repro.results import RunWriter
+from repro.results import DIAGNOSTICS_FILE, EPISODES_FILE, EPOCHS_FILE, RunWriter, read_run
 from repro.rewards.skills import PASSING_SCORES
 
 PROGRESS_WARMUP_EPOCHS = 3  # the first epochs include start-up: no rate or time left before they are done
@@ -258,9 +260,12 @@ def run_fingerprint(plan: RunPlan) -> dict[str, Any]:
     return runs.fingerprint(plan.preset, plan.experiment, plan.env, PASSING_SCORES, code)
 
 
-def train(plan: RunPlan, resume: bool = False, progress: bool = True,
-          allow_code_change: bool = False) -> dict[str, Any]:  # fmt: skip
+def train(plan: RunPlan, resume: bool = False, progress: bool = True, allow_code_change: bool = False,
+          fork_from: Path | None = None) -> dict[str, Any]:  # fmt: skip
     """Train one experiment at one preset; returns the final run metadata.
+
+    `fork_from`, an unfinished run's folder, starts a new run from that run's newest checkpoint (see `fork`); once
+    the fork exists it is continued like any run, with `resume=True`.
 
     A finished run is not retrained. An unfinished one needs `resume=True`: it restarts from the last per-episode
     checkpoint after dropping the rows of the episodes that follow it, so no row is lost or written twice.
@@ -277,8 +282,16 @@ def train(plan: RunPlan, resume: bool = False, progress: bool = True,
     with runs.run_lock(plan.path) as lock:
         writer = plan.writer
         start_episode, checkpoint, extra = 0, None, {"fingerprint": requested}
+        if fork_from is not None and Path(fork_from).resolve() == plan.path.resolve():
+            raise ReproError(f"a fork needs its own run folder, and {plan.path} is its parent's: change a setting "
+                             "(--set, --reward-graph, --episodes) or continue the parent with --resume")  # fmt: skip
+        if fork_from is not None and not writer.run_path.exists():
+            fork(plan, Path(fork_from), requested)
+            resume = True
         if writer.run_path.exists():
             meta = writer.read_run()
+            if meta.get("forked_from"):
+                extra["forked_from"] = meta["forked_from"]
             if meta["status"] == "finished":
                 runs.check_same_config(meta, requested, writer.path, resuming=False)
                 return meta
@@ -295,6 +308,47 @@ def train(plan: RunPlan, resume: bool = False, progress: bool = True,
         with runs.StopSignals(shield_children=plan.backend == "process") as stop, \
                 runs.quiet_output(runs.log_path(writer.path)), runs.guarded(writer, stop):  # fmt: skip
             return _train_from(plan, start_episode, checkpoint, progress, extra)
+
+
+def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
+    """Make `plan`'s run a fork of the unfinished run in `parent`, to try a change from an already trained policy.
+
+    The parent's rows before its newest checkpoint are copied under this run's experiment, preset and seed (with the
+    parent's passes: they were judged by its passing scores), and that checkpoint (optimizer included) becomes this
+    run's; run.json records `forked_from`. Training then continues
+    from it with this plan's settings (its reward structure, learning-rate schedule, ...), so the fork and the
+    parent's own continuation are an A/B from the same policy. Returns the episode the fork continues from.
+
+    Raises:
+        ReproError: `parent` holds no run or no resumable checkpoint (a finished run keeps only its policy), or
+            trains another number of robots or robot model.
+    """
+    if not (parent / "run.json").is_file():
+        raise ReproError(f"--fork-from {parent}: no run.json there; give a run folder such as results/full/cpu-seed0")
+    meta = read_run(parent)
+    for field, ours in (("num_robots", plan.num_robots), ("robot", plan.robot)):
+        if meta.get(field) != ours:
+            raise ReproError(f"--fork-from {parent}: it trains {field} {meta.get(field)!r}, this run {ours!r}; a "
+                             "fork continues the parent's policy and optimizer, so both must match")  # fmt: skip
+    found = checkpoints.checkpoints(parent / "checkpoints")
+    if not found or set(torch.load(found[-1], map_location="cpu", weights_only=False)) <= set(checkpoints.POLICY_KEYS):
+        raise ReproError(f"--fork-from {parent}: no resumable checkpoint in {parent / 'checkpoints'} (a finished run "
+                         "keeps only its policy); fork an unfinished run")  # fmt: skip
+    episode = int(found[-1].stem.removeprefix("episode"))
+    writer = plan.writer
+    for file, append in ((EPISODES_FILE, writer.append_episodes), (EPOCHS_FILE, writer.append_epochs),
+                         (DIAGNOSTICS_FILE, writer.append_diagnostics)):  # fmt: skip
+        if (parent / file).is_file():
+            rows = pd.read_csv(parent / file, keep_default_na=False, dtype=str)
+            rows = rows[rows["episode"].astype(int) < episode].drop(columns=["experiment", "preset", "seed"])
+            if len(rows):
+                append(rows)
+    plan.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(found[-1], plan.checkpoint_dir / found[-1].name)
+    forked = {"run": str(parent), "episode": episode, "git_commit": meta.get("git_commit")}
+    writer.write_run(run_metadata(plan, rl_games_params(plan, episode), "running", episodes_done=episode,
+                                  fingerprint=fingerprint, forked_from=forked))  # fmt: skip
+    return episode
 
 
 def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, progress: bool,

@@ -16,8 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, floor_experiment
-from repro.plots import stats
+from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, floor_experiment, stats
 from repro.results import SKILL_ORDER, Results
 
 REPRODUCED = "reproduced"

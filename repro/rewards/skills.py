@@ -353,8 +353,9 @@ def crouch_terms(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str,
     """
     return {
         "upright": _upright(p),
-        "thighs_forward": tolerance(p.thigh_forward, (THIGH_FORWARD_MIN, 1.0), margin=THIGH_FORWARD_MIN),  # 0.1 vertical
-        "shins_up": tolerance(p.shin_up, (SHIN_UP_MIN, 1.0), margin=SHIN_UP_MIN),  # 0.1 flat, as on hands and knees
+        # 0.1 at vertical thighs; shins 0.1 when flat, as on hands and knees
+        "thighs_forward": tolerance(p.thigh_forward, (THIGH_FORWARD_MIN, 1.0), margin=THIGH_FORWARD_MIN),
+        "shins_up": tolerance(p.shin_up, (SHIN_UP_MIN, 1.0), margin=SHIN_UP_MIN),
         "knees_close": tolerance(p.knee_separation, (0.0, body.knees_close_max), margin=body.hip_width),
         "feet_only": _feet_only(p, body),
     }

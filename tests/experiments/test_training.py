@@ -1,5 +1,6 @@
 """Every experiment trains (or deploys) at the smoke preset with real rl_games and PyBullet; resume is exact."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from repro.errors import ReproError
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
@@ -117,3 +119,49 @@ def test_killed_run_resumes_with_exactly_the_uninterrupted_rows(tmp_path):
     for name in ("episodes.csv", "epochs.csv"):
         expected = (reference / "full" / "smoke-episodes3-seed0" / name).read_text()
         assert (run / name).read_text() == expected
+
+
+def test_fork_continues_a_killed_run_from_its_checkpoint_with_its_own_settings(tmp_path):
+    """--fork-from starts a run with another setting from an unfinished run's newest checkpoint: the parent's earlier
+    rows become the fork's own, training goes on under the new setting, run.json names the parent, and the parent
+    is left as it was (still resumable)."""
+    parent = tmp_path / "full" / "smoke-episodes3-seed0"
+    process = cli(tmp_path)
+    deadline = time.monotonic() + 300
+    while not (parent / "checkpoints" / "episode0001.pth").exists():
+        assert process.poll() is None and time.monotonic() < deadline, "the run ended before its first checkpoint"
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait(timeout=30)
+    parent_files = {f.name: f.read_bytes() for f in parent.glob("*.csv")}
+
+    forked = cli(tmp_path, "--set", "ppo.kl_threshold=0.016", "--fork-from", str(parent))
+    assert forked.wait(timeout=300) == 0, forked.stderr.read()
+    loaded = load_results(tmp_path, ["full"])
+    (key,) = [k for k in loaded.runs if k.preset != "smoke-episodes3"]
+    meta = loaded.runs[key]
+    assert meta["status"] == "finished" and meta["forked_from"] == {
+        "run": str(parent), "episode": 1, "git_commit": meta["forked_from"]["git_commit"]}  # fmt: skip
+    assert meta["config"]["preset"]["ppo"]["kl_threshold"] == 0.016
+    episodes = loaded.episodes
+    fork_rows = episodes[episodes["preset"] == key.preset]
+    parent_rows = episodes[episodes["preset"] == "smoke-episodes3"]
+    assert sorted(fork_rows["episode"].unique()) == [0, 1, 2]
+    columns = ["episode", "robot", "skill", "max_reward", "passed", "first_pass_step"]
+    copied = fork_rows[fork_rows["episode"] == 0][columns].reset_index(drop=True)
+    assert copied.equals(parent_rows[parent_rows["episode"] == 0][columns].reset_index(drop=True))
+    assert {f.name: f.read_bytes() for f in parent.glob("*.csv")} == parent_files
+    assert (parent / "checkpoints" / "episode0001.pth").exists()
+
+
+def test_fork_refuses_a_finished_run_and_its_own_folder(results, tmp_path):
+    """A finished run keeps only its policy (no optimizer to continue); a fork with no changed setting would be
+    its parent's own folder. Both are refused, naming what to do, before a run is written."""
+    finished = results / "full" / "smoke-seed0"
+    other = RunPlan(EXPERIMENTS["full"], dataclasses.replace(SMOKE, name="smoke-forked"), 0, tmp_path)
+    with pytest.raises(ReproError, match="no resumable checkpoint"):
+        train(other, progress=False, fork_from=finished)
+    same = RunPlan(EXPERIMENTS["full"], SMOKE, 0, results)
+    with pytest.raises(ReproError, match="its own run folder"):
+        train(same, progress=False, fork_from=same.path)
+    assert not (other.path / "run.json").exists() and not other.checkpoint_dir.exists()
