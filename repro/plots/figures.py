@@ -34,6 +34,7 @@ from repro.plots import (
     stats,
 )
 from repro.plots.claims import claims_markdown
+from repro.plots.forks import write_forks
 from repro.results import SKILL_ORDER, Results, ResultsError, RunKey, load_results
 
 # Presets in the order figures prefer them when results hold several (the largest-scale one first).
@@ -686,6 +687,7 @@ def main(
             index=False)}, key=lambda k: (_experiment_order(pd.Series([k.experiment]))[0], k.seed)):  # fmt: skip
         save(diagnostics_figure(results, key.experiment, key.seed),
              DIAGNOSTICS_FILE.format(experiment=key.experiment, seed=key.seed))  # fmt: skip
+    written += write_forks(everything, out, chosen, DPI)  # forks are at other presets than their parent's
     if results.legacy_runs:
         stale = ", ".join(sorted(k.folder() for k in results.legacy_runs))
         log(f"old episodes.csv (no gated rewards or pass steps; re-run to get them): {stale}")

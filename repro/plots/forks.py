@@ -1,0 +1,139 @@
+"""Forks beside their parent (`repro run --fork-from`): an A/B of changes tried from one trained policy.
+
+For each run at the drawn preset that has forks, one figure (`forks_<experiment>_seed<S>.png`): each early skill's
+median best raw reward per episode (first to third quartile shaded) for the parent over all its episodes and for
+every fork from the episode it left the parent, with the untrained floor dashed; and a table
+(`forks_<experiment>_seed<S>.md`) of the same medians and pass fractions over the episodes after the fork. A fork
+is found by its run.json's `forked_from`, whose folder ends in the parent's `<experiment>/<preset>-seed<S>`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+from matplotlib.figure import Figure
+
+from repro.plots import SKILL_LABELS, floor_experiment, stats
+from repro.results import Results, RunKey
+
+FORK_SKILLS = ("roll_over", "kneel", "crouch", "crawl")  # the skills a stalled cpu-preset run is between
+FORK_FILE = "forks_{experiment}_seed{seed}.png"
+FORK_TABLE_FILE = "forks_{experiment}_seed{seed}.md"
+PARENT_COLOUR = "0.15"
+FORK_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+BAND_ALPHA = 0.15
+FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.0, "color": "0.5"}
+
+
+def forks_of(results: Results, parent: RunKey) -> dict[RunKey, int]:
+    """The runs forked from `parent`, each with the episode it continued from, in name order."""
+    found = {}
+    for key, meta in results.runs.items():
+        origin = meta.get("forked_from") or {}
+        if Path(str(origin.get("run", ""))).as_posix().endswith(parent.folder()):
+            found[key] = int(origin["episode"])
+    return dict(sorted(found.items(), key=lambda item: item[0].folder()))
+
+
+def parents_with_forks(results: Results, preset: str) -> list[RunKey]:
+    """The runs at `preset` that have at least one fork."""
+    return [key for key in sorted(results.runs, key=RunKey.folder) if key.preset == preset and forks_of(results, key)]
+
+
+def fork_label(parent: RunKey, fork: RunKey) -> str:
+    """What a fork changed, read from its name: the reward graph it added, the settings it appended."""
+    changes = []
+    if fork.experiment != parent.experiment:
+        changes.append(f"reward {fork.experiment.removeprefix(parent.experiment + '-')}")
+    settings = fork.preset.removeprefix(parent.preset)
+    if settings.strip("-"):
+        changes.append(settings.strip("-"))
+    return ", ".join(changes) or fork.folder()
+
+
+def _quartiles(results: Results, key: RunKey, first_episode: int = 0) -> pd.DataFrame:
+    rows = results.select(experiment=key.experiment, preset=key.preset, seed=key.seed).episodes
+    rows = rows.loc[rows["episode"] >= first_episode]
+    out = stats.episode_quartiles(rows)
+    passing = rows.groupby(["episode", "skill"])["passed"].mean().rename("passing").reset_index()
+    return out.merge(passing, on=["episode", "skill"])
+
+
+def _floor(results: Results, parent: RunKey) -> pd.Series:
+    name = floor_experiment(parent.experiment)
+    if name is None:
+        return pd.Series(dtype=float)
+    rows = results.select(experiment=name, preset=parent.preset).episodes
+    return stats.floor_levels(rows, "max_reward")
+
+
+def fork_figure(results: Results, parent: RunKey) -> Figure:
+    """The parent's and its forks' median best reward per episode, one panel per skill in `FORK_SKILLS`."""
+    forks = forks_of(results, parent)
+    floor = _floor(results, parent)
+    figure = Figure(figsize=(3.2 * len(FORK_SKILLS), 3.4), layout="constrained")
+    axes = figure.subplots(1, len(FORK_SKILLS), sharey=True)
+    curves = [(parent, 0, PARENT_COLOUR, f"parent {parent.folder()}")]
+    curves += [(key, start, FORK_COLOURS[i % len(FORK_COLOURS)], f"fork at episode {start + 1}: "
+                + fork_label(parent, key)) for i, (key, start) in enumerate(forks.items())]  # fmt: skip
+    for ax, skill in zip(axes, FORK_SKILLS, strict=True):
+        for key, start, colour, label in curves:
+            rows = _quartiles(results, key, start)
+            rows = rows.loc[rows["skill"] == skill]
+            if rows.empty:  # a fork with no episode of its own yet
+                continue
+            x = rows["episode"] + 1  # episodes counted from 1, as the paper counts
+            ax.fill_between(x, rows["q1"], rows["q3"], color=colour, alpha=BAND_ALPHA, linewidth=0)
+            ax.plot(x, rows["median"], color=colour, label=label, marker="o", markersize=3)
+        if skill in floor.index:
+            ax.axhline(floor[skill], label=f"{floor_experiment(parent.experiment)} median (floor)", **FLOOR_STYLE)
+        ax.set_title(SKILL_LABELS[skill])
+        ax.set_xlabel("episode")
+        ax.set_ylim(0, 1.02)
+    axes[0].set_ylabel("best raw reward (median robot)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 3), fontsize="small")
+    figure.suptitle(f"forks of {parent.folder()}: {stats.scale_label({parent: results.runs[parent]})}")
+    return figure
+
+
+def fork_markdown(results: Results, parent: RunKey) -> str:
+    """Per run (the parent, then each fork) and skill: median best reward and pass fraction over the episodes after
+    the earliest fork, side by side."""
+    forks = forks_of(results, parent)
+    start = min(forks.values())
+    runs = [(f"parent `{parent.folder()}`", parent), *((f"`{fork_label(parent, k)}`", k) for k in forks)]
+    lines = [f"Forks of `{parent.folder()}` from episode {start + 1} (episodes counted from 1): the median robot's "
+             "best raw reward per episode, and the robots passing, over the episodes after the fork.", "",
+             "| run | episodes | " + " | ".join(SKILL_LABELS[s] for s in FORK_SKILLS) + " |",
+             "|---|---|" + "---|" * len(FORK_SKILLS)]  # fmt: skip
+    for name, key in runs:
+        rows = _quartiles(results, key, start)
+        episodes = sorted(rows["episode"].unique())
+        if not episodes:
+            lines.append(f"| {name} | none yet |" + " |" * len(FORK_SKILLS))
+            continue
+        cells = []
+        for skill in FORK_SKILLS:
+            own = rows.loc[rows["skill"] == skill].sort_values("episode")
+            medians = " ".join(f"{v:.2f}" for v in own["median"])
+            cells.append(f"{medians} ({own['passing'].iloc[-1]:.0%} pass at the last)")
+        lines.append(f"| {name} | {episodes[0] + 1}-{episodes[-1] + 1} | " + " | ".join(cells) + " |")
+    floor = _floor(results, parent)
+    if not floor.empty:
+        levels = ", ".join(f"{SKILL_LABELS[s]} {floor[s]:.2f}" for s in FORK_SKILLS if s in floor.index)
+        lines += ["", f"Untrained floor at `{parent.preset}` (median best reward): {levels}."]
+    return "\n".join(lines) + "\n"
+
+
+def write_forks(results: Results, out_dir: Path, preset: str, dpi: int) -> list[Path]:
+    """The figure and table of every run at `preset` with forks; returns the files written."""
+    written = []
+    for parent in parents_with_forks(results, preset):
+        names = {"experiment": parent.experiment, "seed": parent.seed}
+        figure_path, table_path = out_dir / FORK_FILE.format(**names), out_dir / FORK_TABLE_FILE.format(**names)
+        fork_figure(results, parent).savefig(figure_path, dpi=dpi)
+        table_path.write_text(fork_markdown(results, parent), encoding="utf-8")
+        written += [figure_path, table_path]
+    return written
