@@ -268,7 +268,7 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
             try:
                 meta = read_run(folder)
                 done = len(RunWriter(results_dir, experiment.name, preset, seed).completed_episodes())
-                planned = meta.get("config", {}).get("preset", {}).get("episodes", "?")
+                planned = meta.get("episodes", "?")
                 state = f"{meta['status']}, {done} of {planned} episodes"
                 finished += meta["status"] == "finished"
             except ResultsError as error:

@@ -28,6 +28,7 @@ from repro.rewards.structures import RewardStructure, as_structure
 
 CHECKPOINTS = "checkpoints"
 DEPLOYMENT_SEED_OFFSET = 10_000  # a deployment test's robots start from other poses than its policy trained on
+FLOOR_EPISODES = 2  # without updates every episode plays the same policy: more episodes only repeat the floor
 
 
 def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
@@ -83,8 +84,18 @@ class RunPlan:
 
     @property
     def episodes(self) -> int:
-        """Episode windows the run records: a deployment test plays `eval_episodes`, training trains `episodes`."""
-        return self.preset.eval_episodes if self.experiment.is_deployment else self.preset.episodes
+        """Episode windows the run records: a deployment test plays `eval_episodes`, an experiment without updates
+        (an untrained floor) at most `FLOOR_EPISODES`, training trains `episodes`."""
+        if self.experiment.is_deployment:
+            return self.preset.eval_episodes
+        if not self.experiment.updates:
+            return min(self.preset.episodes, FLOOR_EPISODES)
+        return self.preset.episodes
+
+    @property
+    def max_epochs(self) -> int:
+        """rl_games epochs of the run's `episodes` (the last one may end mid-epoch)."""
+        return -(-self.episodes * self.episode_steps // self.horizon_length)  # ceil
 
     @property
     def episode_steps(self) -> int:

@@ -76,10 +76,6 @@ class Preset:
         return self.episode_steps / self.horizon_length
 
     @property
-    def max_epochs(self) -> int:
-        return -(-self.episodes * self.episode_steps // self.horizon_length)  # ceil
-
-    @property
     def aligned(self) -> bool:
         """Episodes end exactly on epoch ends: checkpoints then fall on episode boundaries and resume is exact."""
         return self.episode_steps % self.horizon_length == 0

@@ -99,8 +99,8 @@ def rl_games_params(plan: RunPlan, start_episode: int = 0) -> dict[str, Any]:
             "lr_schedule": ppo.lr_schedule if plan.experiment.updates else None,
             "kl_threshold": ppo.kl_threshold,
             "score_to_win": float("inf"),  # HumanoidPPO stops at 20000; a developmental run always runs its episodes
-            "max_epochs": preset.max_epochs,
-            "save_best_after": preset.max_epochs + 1,  # checkpoints are ours, one per episode
+            "max_epochs": plan.max_epochs,
+            "save_best_after": plan.max_epochs + 1,  # checkpoints are ours, one per episode
             "save_frequency": 0,
             "print_stats": False,
             "grad_norm": ppo.grad_norm,
@@ -165,7 +165,7 @@ def run_metadata(plan: RunPlan, params: dict, status: str, **extra) -> dict[str,
         "status": status,
         "num_robots": plan.num_robots,
         "robot": plan.robot,
-        "episodes": plan.preset.episodes,
+        "episodes": plan.episodes,
         "config": jsonable({"experiment": plan.experiment, "preset": plan.preset, "rl_games": params}),
         "git_commit": git_commit(),
         "versions": versions(),

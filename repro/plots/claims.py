@@ -89,7 +89,7 @@ def _episodes_of(results: Results, experiment: str) -> str:
     for key, meta in sorted(results.runs.items(), key=lambda item: item[0].seed):
         if key.experiment == experiment:
             done = results.select(experiment=experiment, seed=key.seed).episodes["episode"].nunique()
-            planned = meta.get("config", {}).get("preset", {}).get("episodes", "?")
+            planned = meta.get("episodes", "?")
             parts.append(f"seed {key.seed}: {done} of {planned} episodes, {meta['status']}")
     return "; ".join(parts)
 

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from repro.experiments.plan import RunPlan
+from repro.experiments.plan import FLOOR_EPISODES, RunPlan
 from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_preset
 from repro.experiments.registry import EXPERIMENTS, Experiment, Registry, campaign
 from repro.experiments.training import rl_games_params
@@ -73,14 +73,17 @@ def test_registry_holds_every_experiment_of_the_paper():
 
 
 def test_untrained_runs_training_with_a_zero_fixed_learning_rate(tmp_path):
-    """untrained resolves to full's rl_games config except a learning rate of 0 with no schedule."""
+    """untrained resolves to full's rl_games config except a learning rate of 0 with no schedule and its
+    `FLOOR_EPISODES` of epochs."""
     full = rl_games_params(RunPlan(EXPERIMENTS["full"], CPU, seed=1, results_dir=tmp_path))["config"]
     untrained = rl_games_params(RunPlan(EXPERIMENTS["untrained"], CPU, seed=1, results_dir=tmp_path))["config"]
     assert (full["learning_rate"], full["lr_schedule"]) == (5e-3, "adaptive")
     assert (untrained["learning_rate"], untrained["lr_schedule"]) == (0.0, None)
     different = {k for k in full if full[k] != untrained[k]}
     # env_config holds each run's plan (its experiment is another); the environment it builds is the same
-    assert different == {"learning_rate", "lr_schedule", "name", "full_experiment_name", "train_dir", "env_config"}
+    assert different == {"learning_rate", "lr_schedule", "name", "full_experiment_name", "train_dir", "env_config",
+                         "max_epochs", "save_best_after"}  # fmt: skip
+    assert untrained["max_epochs"] == -(-FLOOR_EPISODES * CPU.episode_steps // CPU.horizon_length)
     assert full["env_config"]["plan"].env == untrained["env_config"]["plan"].env
 
 
@@ -161,7 +164,7 @@ def test_status_lists_every_campaign_run(tmp_path):
     from repro.results import RunWriter
 
     writer = RunWriter(tmp_path, "full", "smoke", 0)
-    writer.write_run({"status": "running", "num_robots": 2, "config": {"preset": {"episodes": 2}},
+    writer.write_run({"status": "running", "num_robots": 2, "episodes": 2, "config": {},
                       "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
                       "steps_per_second": None})  # fmt: skip
     writer.append_episodes([{"episode": 0, "robot": 0, "skill": "roll_over", "max_reward": 0.5, "passed": False,

@@ -1,5 +1,6 @@
 """The untrained floor and the deploy-full control, with real rl_games and PyBullet at the smoke preset."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -125,3 +126,18 @@ def test_deploy_full_plays_the_trained_checkpoint_with_nothing_removed(runs):
     episodes = loaded.episodes
     assert len(episodes) == SMOKE.eval_episodes * SMOKE.num_robots * 6
     assert episodes["max_gated"].notna().all() and loaded.diagnostics.empty
+
+
+def test_an_untrained_floor_stops_after_floor_episodes_at_any_preset(tmp_path):
+    """Without updates every episode repeats the same policy, so a floor plays at most FLOOR_EPISODES of a longer
+    preset (same preset, same folder as every experiment beside it) and finishes there; training plays them all."""
+    from repro.experiments.plan import FLOOR_EPISODES
+
+    longer = dataclasses.replace(SMOKE, episodes=FLOOR_EPISODES + 1)
+    floor = RunPlan(EXPERIMENTS["untrained"], longer, 0, tmp_path)
+    assert floor.episodes == FLOOR_EPISODES
+    assert RunPlan(EXPERIMENTS["full"], longer, 0, tmp_path).episodes == longer.episodes
+    meta = train(floor, progress=False)
+    assert meta["status"] == "finished" and meta["episodes"] == FLOOR_EPISODES
+    episodes = load_results(tmp_path).episodes
+    assert sorted(episodes["episode"].unique()) == list(range(FLOOR_EPISODES))

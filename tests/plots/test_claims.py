@@ -16,7 +16,7 @@ FAILING = 0.3
 def write_run(root, experiment, seed, passing, episodes=3, status="finished", rewards=None):
     """A run whose robots pass `passing[skill]` (robots passing per episode: an int, or a list per episode)."""
     writer = RunWriter(root, experiment, "cpu", seed)
-    writer.write_run({"status": "running", "num_robots": ROBOTS, "config": {"preset": {"episodes": episodes}},
+    writer.write_run({"status": "running", "num_robots": ROBOTS, "episodes": episodes, "config": {},
                       "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
                       "steps_per_second": None})  # fmt: skip
     for episode in range(episodes):

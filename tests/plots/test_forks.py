@@ -12,7 +12,7 @@ ROBOTS = 4
 def write_run(root, experiment, preset, episodes, reward, forked_from=None):
     """A run whose robots all reach `reward(episode)` in every skill (passing none)."""
     writer = RunWriter(root, experiment, preset, 0)
-    meta = {"status": "running", "num_robots": ROBOTS, "config": {"preset": {"episodes": len(episodes)}},
+    meta = {"status": "running", "num_robots": ROBOTS, "episodes": len(episodes), "config": {},
             "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
             "steps_per_second": None}  # fmt: skip
     if forked_from:
