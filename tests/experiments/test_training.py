@@ -101,18 +101,24 @@ def cli(results, *extra):
     return subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
-def test_killed_run_resumes_with_exactly_the_uninterrupted_rows(tmp_path):
-    """A smoke run SIGKILLed mid-way and resumed ends with exactly the rows of an uninterrupted run."""
-    reference, killed = tmp_path / "reference", tmp_path / "killed"
-    assert cli(reference).wait(timeout=300) == 0
-    run = killed / "full" / "smoke-episodes3-seed0"
-    process = cli(killed)
+def killed_after_first_checkpoint(results) -> Path:
+    """The folder of a 3-episode smoke run SIGKILLed once its first per-episode checkpoint is in place."""
+    run = results / "full" / "smoke-episodes3-seed0"
+    process = cli(results)
     deadline = time.monotonic() + 300
     while not (run / "checkpoints" / "episode0001.pth").exists():
         assert process.poll() is None and time.monotonic() < deadline, "the run ended before its first checkpoint"
         time.sleep(0.05)
     os.kill(process.pid, signal.SIGKILL)
     process.wait(timeout=30)
+    return run
+
+
+def test_killed_run_resumes_with_exactly_the_uninterrupted_rows(tmp_path):
+    """A smoke run SIGKILLed mid-way and resumed ends with exactly the rows of an uninterrupted run."""
+    reference, killed = tmp_path / "reference", tmp_path / "killed"
+    assert cli(reference).wait(timeout=300) == 0
+    run = killed_after_first_checkpoint(killed)
     assert (run / "checkpoints" / "episode0001.pth").exists() and not (run / "checkpoints/episode0003.pth").exists()
     resumed = cli(killed, "--resume")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
@@ -125,14 +131,7 @@ def test_fork_continues_a_killed_run_from_its_checkpoint_with_its_own_settings(t
     """--fork-from starts a run with another setting from an unfinished run's newest checkpoint: the parent's earlier
     rows become the fork's own, training goes on under the new setting, run.json names the parent, and the parent
     is left as it was (still resumable)."""
-    parent = tmp_path / "full" / "smoke-episodes3-seed0"
-    process = cli(tmp_path)
-    deadline = time.monotonic() + 300
-    while not (parent / "checkpoints" / "episode0001.pth").exists():
-        assert process.poll() is None and time.monotonic() < deadline, "the run ended before its first checkpoint"
-        time.sleep(0.05)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait(timeout=30)
+    parent = killed_after_first_checkpoint(tmp_path)
     parent_files = {f.name: f.read_bytes() for f in parent.glob("*.csv")}
 
     forked = cli(tmp_path, "--set", "ppo.kl_threshold=0.016", "--fork-from", str(parent))
