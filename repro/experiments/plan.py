@@ -94,8 +94,12 @@ class RunPlan:
 
     @property
     def max_epochs(self) -> int:
-        """rl_games epochs of the run's `episodes` (the last one may end mid-epoch)."""
-        return -(-self.episodes * self.episode_steps // self.horizon_length)  # ceil
+        """rl_games epochs of the run's `episodes`."""
+        return self.epochs_of(self.episodes)
+
+    def epochs_of(self, episodes: int) -> int:
+        """rl_games epochs that hold `episodes` episodes begun at an epoch's start (the last may end mid-epoch)."""
+        return -(-episodes * self.episode_steps // self.horizon_length)  # ceil
 
     @property
     def episode_steps(self) -> int:

@@ -207,6 +207,10 @@ class TrainingObserver(AlgoObserver):
     def process_infos(self, infos, done_indices):
         if self.resumed:  # rl_games restores the optimizer (and its lr) but starts its own lr variable afresh
             self.algo.last_lr = self.algo.optimizer.param_groups[0]["lr"]
+            # It restores its epoch count too, but a resumed run starts its episode at an epoch's start where the
+            # first run's episodes began mid-epoch: count the epochs left from here, or the last episode is cut.
+            left = self.plan.epochs_of(self.plan.episodes - self.start_episode)
+            self.algo.max_epochs = self.algo.epoch_num - 1 + left  # epoch_num already counts the current epoch
             self.resumed = False
         skills = {k: _numpy(v) for k, v in infos["skill_rewards"].items()}
         terms = {k: _numpy(v) for k, v in infos["reward_terms"].items()}

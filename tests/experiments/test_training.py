@@ -101,12 +101,12 @@ def cli(results, *extra):
     return subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
-def killed_after_first_checkpoint(results) -> Path:
-    """The folder of a 3-episode smoke run SIGKILLed once its first per-episode checkpoint is in place."""
-    run = results / "full" / "smoke-episodes3-seed0"
-    process = cli(results)
+def killed_after_first_checkpoint(results, *extra, folder="smoke-episodes3-seed0", episode=1) -> Path:
+    """The folder of a 3-episode smoke run SIGKILLed once its per-episode checkpoint `episode` is in place."""
+    run = results / "full" / folder
+    process = cli(results, *extra)
     deadline = time.monotonic() + 300
-    while not (run / "checkpoints" / "episode0001.pth").exists():
+    while not (run / "checkpoints" / f"episode{episode:04d}.pth").exists():
         assert process.poll() is None and time.monotonic() < deadline, "the run ended before its first checkpoint"
         time.sleep(0.05)
     os.kill(process.pid, signal.SIGKILL)
@@ -125,6 +125,23 @@ def test_killed_run_resumes_with_exactly_the_uninterrupted_rows(tmp_path):
     for name in ("episodes.csv", "epochs.csv"):
         expected = (reference / "full" / "smoke-episodes3-seed0" / name).read_text()
         assert (run / name).read_text() == expected
+
+
+def test_a_run_resumed_where_episodes_end_mid_epoch_still_plays_every_episode(tmp_path):
+    """With 2.5 epochs per episode the first run's episodes begin mid-epoch and a resumed run's at an epoch's start:
+    after two resumes the epochs of the whole run no longer hold it (3 + 3 + 3 > 8), so the epochs left are counted
+    from each resume and the last episode is played whole and recorded."""
+    longer = ("--set", "episode_steps=40")
+    folder = "smoke-episodes3-episode_steps40-seed0"
+    killed_after_first_checkpoint(tmp_path, *longer, folder=folder)
+    killed_after_first_checkpoint(tmp_path, *longer, "--resume", folder=folder, episode=2)
+    resumed = cli(tmp_path, *longer, "--resume")
+    assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
+    loaded = load_results(tmp_path, ["full"])
+    assert next(iter(loaded.runs.values()))["status"] == "finished"
+    assert sorted(loaded.episodes["episode"].unique()) == [0, 1, 2]
+    epochs = loaded.epochs.loc[loaded.epochs["skill"] == "roll_over"]
+    assert epochs.groupby("episode").size().tolist() == [3, 3, 3]  # 16 + 16 + 8 steps each
 
 
 def test_fork_continues_a_killed_run_from_its_checkpoint_with_its_own_settings(tmp_path):
