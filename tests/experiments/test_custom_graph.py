@@ -3,11 +3,12 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from repro.results import load_results
-from repro.rewards.structures import PASSING_SCORES, load_structure
+from repro.rewards.structures import PASSING_SCORES, get_structure, load_structure
 
 
 def write(tmp_path, data, name="graph.json"):
@@ -59,3 +60,17 @@ def test_cli_trains_a_custom_graph_and_refuses_a_bad_one(tmp_path):
     refused = subprocess.run([*base, str(tmp_path / "other"), "--reward-graph", str(bad)],
                              capture_output=True, text=True, timeout=120)  # fmt: skip
     assert refused.returncode == 1 and "not valid JSON" in refused.stderr and not (tmp_path / "other").exists()
+
+
+def test_the_committed_reward_graphs_load_and_differ_from_the_paper_graph_only_where_named():
+    """reward_graphs/graph_roll_ps05.json (the campaign's fork) is the paper's graph with the roll_over -> kneel
+    passing score at 0.5 and nothing else changed."""
+    folder = Path(__file__).resolve().parents[2] / "reward_graphs"
+    loaded = {path.name: load_structure(path) for path in sorted(folder.glob("*.json"))}
+    assert "graph_roll_ps05.json" in loaded
+    fork, paper = loaded["graph_roll_ps05.json"], get_structure("graph")
+    assert fork.roots == paper.roots
+    scores = [{e.name: e.passing_score for e in s.edges} for s in (fork, paper)]
+    assert scores[0].keys() == scores[1].keys()
+    changed = scores[0].items() - scores[1].items()
+    assert changed == {("roll_over->kneel", 0.5)}
