@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from repro.errors import ReproError
 from repro.experiments.plan import RunPlan
@@ -18,9 +19,11 @@ from repro.experiments.training import train
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
-# The CSVs every experiment wrote at smoke, seed 0, at commit a9493c2 (before the run-plan refactor of issue 11):
-# a refactor must leave them byte for byte the same. Regenerate only for a change meant to change results.
-GOLDEN = Path(__file__).resolve().parent / "golden"
+# The CSVs every experiment writes at smoke, seed 0: a refactor must leave them byte for byte the same. Regenerate
+# only for a change meant to change results. They depend on the CPU kernels torch picks (same packages, AVX2 against
+# AVX-512: other float rounding from the first forward pass, and the physics amplifies it), so there is one set per
+# capability: AVX512 from commit a9493c2 (before the run-plan refactor of issue 11), AVX2 from commit 18081cd.
+GOLDEN = Path(__file__).resolve().parent / "golden" / torch.backends.cpu.get_cpu_capability()
 
 
 def smoke(name, results, seed=0, preset=SMOKE):
@@ -52,7 +55,7 @@ def check_run(results, name):
 def check_golden(results, name):
     """The run's CSVs are byte-identical to the committed ones of the same experiment, preset and seed."""
     golden = sorted((GOLDEN / name).glob("*.csv"))
-    assert golden, f"no golden CSVs for {name} in {GOLDEN}"
+    assert golden, f"no golden CSVs for {name} in {GOLDEN} (this CPU's torch kernels): copy this run's to make them"
     for expected in golden:
         written = results / name / "smoke-seed0" / expected.name
         assert written.read_bytes() == expected.read_bytes(), f"{written} differs from {expected}"
