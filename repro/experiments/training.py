@@ -319,9 +319,9 @@ def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
 
     The parent's rows before its newest checkpoint are copied under this run's experiment, preset and seed (with the
     parent's passes: they were judged by its passing scores), and that checkpoint (optimizer included) becomes this
-    run's; run.json records `forked_from`. Training then continues
-    from it with this plan's settings (its reward structure, learning-rate schedule, ...), so the fork and the
-    parent's own continuation are an A/B from the same policy. Returns the episode the fork continues from.
+    run's; run.json records `forked_from`. Training then continues from it with this plan's settings (its reward
+    structure, learning-rate schedule, ...), so the fork and the parent's own continuation are an A/B from the same
+    policy. Returns the episode the fork continues from.
 
     Raises:
         ReproError: `parent` holds no run or no resumable checkpoint (a finished run keeps only its policy), or
