@@ -255,9 +255,9 @@ def cmd_list(args) -> int:
 def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) -> list[str]:
     """One line per run of the campaign at `preset`: finished, how many episodes an unfinished one has, or not
     started; then how many are finished."""
-    from repro.results import ResultsError, RunWriter, read_run, run_dir
+    from repro.results import ResultsError, RunWriter, parse_run_folder, read_run, run_dir
 
-    lines, finished = [], 0
+    lines, finished, started = [], 0, 0
     plan = campaign(0, seeds)
     width = max(len(e.name) for e, _ in plan)
     for experiment, seed in plan:
@@ -265,6 +265,7 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
         if not (folder / "run.json").is_file():
             state = "not started"
         else:
+            started += 1
             try:
                 meta = read_run(folder)
                 done = len(RunWriter(results_dir, experiment.name, preset, seed).completed_episodes())
@@ -274,8 +275,8 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
             except ResultsError as error:
                 state = f"unreadable: {error}"
         lines.append(f"{experiment.name:<{width}}  seed {seed}  {state}")
-    if all(line.endswith("not started") for line in lines):
-        found = sorted({f.name.rsplit("-seed", 1)[0] for f in Path(results_dir).glob("*/*-seed*") if f.is_dir()})
+    if not started:
+        found = sorted({parse_run_folder(f).preset for f in Path(results_dir).glob("*/*-seed[0-9]*") if f.is_dir()})
         lines.append(f"no runs at preset {preset!r} in {results_dir}; presets with runs: {', '.join(found) or 'none'}")
     lines.append(f"{finished} of {len(plan)} campaign runs finished at preset {preset} in {results_dir}; "
                  "`repro reproduce` continues where they stopped")  # fmt: skip

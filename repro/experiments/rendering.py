@@ -180,7 +180,6 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-
     player, plan = _load(checkpoint, experiment, preset, seed)
     steps = steps or plan.episode_steps
     seeds = range(seed, seed + best_of)

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 import torch
 from rl_games.common.algo_observer import AlgoObserver
 from rl_games.torch_runner import Runner
@@ -28,7 +27,7 @@ from repro.experiments import checkpoints, runs
 from repro.experiments.plan import RunPlan
 from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder
 from repro.experiments.rlgames_adapter import ENV_NAME  # importing it registers the env with rl_games
-from repro.results import DIAGNOSTICS_FILE, EPISODES_FILE, EPOCHS_FILE, RunWriter, read_run
+from repro.results import DIAGNOSTICS_FILE, EPISODES_FILE, EPOCHS_FILE, RunWriter, load_run_folder
 from repro.rewards.skills import PASSING_SCORES
 
 PROGRESS_WARMUP_EPOCHS = 3  # the first epochs include start-up: no rate or time left before they are done
@@ -329,7 +328,7 @@ def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
     """
     if not (parent / "run.json").is_file():
         raise ReproError(f"--fork-from {parent}: no run.json there; give a run folder such as results/full/cpu-seed0")
-    meta = read_run(parent)
+    _, meta, tables, _ = load_run_folder(parent)  # validated; a killed parent's unfinished last line left out
     for field, ours in (("num_robots", plan.num_robots), ("robot", plan.robot)):
         if meta.get(field) != ours:
             raise ReproError(f"--fork-from {parent}: it trains {field} {meta.get(field)!r}, this run {ours!r}; a "
@@ -342,11 +341,8 @@ def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
     writer = plan.writer
     for file, append in ((EPISODES_FILE, writer.append_episodes), (EPOCHS_FILE, writer.append_epochs),
                          (DIAGNOSTICS_FILE, writer.append_diagnostics)):  # fmt: skip
-        if (parent / file).is_file():
-            rows = pd.read_csv(parent / file, keep_default_na=False, dtype=str)
-            rows = rows[rows["episode"].astype(int) < episode].drop(columns=["experiment", "preset", "seed"])
-            if len(rows):
-                append(rows)
+        rows = tables[file]
+        append(rows.loc[rows["episode"] < episode].drop(columns=["experiment", "preset", "seed"]))
     plan.checkpoint_dir.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(found[-1], plan.checkpoint_dir / found[-1].name)
     forked = {"run": str(parent), "episode": episode, "git_commit": meta.get("git_commit")}

@@ -54,10 +54,7 @@ def fork_label(parent: RunKey, fork: RunKey) -> str:
 
 def _quartiles(results: Results, key: RunKey, first_episode: int = 0) -> pd.DataFrame:
     rows = results.select(experiment=key.experiment, preset=key.preset, seed=key.seed).episodes
-    rows = rows.loc[rows["episode"] >= first_episode]
-    out = stats.episode_quartiles(rows)
-    passing = rows.groupby(["episode", "skill"])["passed"].mean().rename("passing").reset_index()
-    return out.merge(passing, on=["episode", "skill"])
+    return stats.episode_summary(rows.loc[rows["episode"] >= first_episode])
 
 
 def _floor(results: Results, parent: RunKey) -> pd.Series:

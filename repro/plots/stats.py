@@ -57,6 +57,14 @@ def episode_quartiles(episodes: pd.DataFrame, value: str = "max_reward") -> pd.D
     return _skill_sorted(out, ["experiment", "skill", "episode"]).reset_index(drop=True)
 
 
+def episode_summary(episodes: pd.DataFrame) -> pd.DataFrame:
+    """`episode_quartiles` of the raw reward with `passing`: the fraction of robots passing, per (experiment, episode,
+    skill)."""
+    keys = ["experiment", "episode", "skill"]
+    passing = episodes.groupby(keys)["passed"].mean().rename("passing").reset_index()
+    return episode_quartiles(episodes).merge(passing, on=keys)
+
+
 def episode_scores(episodes: pd.DataFrame) -> pd.Series:
     """Overall reward of each (seed, episode): the sum over skills of the median robot's maximum raw reward.
 

@@ -52,11 +52,9 @@ def floor_preset(results: Results, preset: str, base: str) -> str | None:
 def _median_best(results: Results, experiment: str, preset: str) -> pd.DataFrame:
     """Per (episode, skill): quartiles of the robots' best raw reward and the fraction passing, seeds pooled."""
     rows = results.select(experiment=experiment, preset=preset).episodes
-    out = stats.episode_quartiles(rows)[["episode", "skill", "q1", "median", "q3", "robots"]]
-    grouped = rows.groupby(["episode", "skill"])
-    passing = grouped["passed"].mean().rename("passing")
-    seeds = grouped["seed"].agg(lambda s: ",".join(map(str, sorted(set(s))))).rename("seeds")
-    return out.merge(pd.concat([passing, seeds], axis=1).reset_index(), on=["episode", "skill"])
+    out = stats.episode_summary(rows)[["episode", "skill", "q1", "median", "q3", "robots", "passing"]]
+    seeds = rows.groupby(["episode", "skill"])["seed"].agg(lambda s: ",".join(map(str, sorted(set(s)))))
+    return out.merge(seeds.rename("seeds").reset_index(), on=["episode", "skill"])
 
 
 def study_rows(results: Results, base: str) -> pd.DataFrame:
