@@ -216,21 +216,25 @@ def _run_plan(args, plan: RunPlan) -> dict:
                  fork_from=Path(fork_from) if fork_from else None)  # fmt: skip
 
 
-def _trained_checkpoint(args, plan) -> Path:
-    """The finished checkpoint a deployment test plays, or one line saying which command makes it."""
-    from repro.experiments.training import latest_checkpoint
+def _trained_checkpoint(args, plan) -> tuple[int, Path]:
+    """The final policy a deployment test plays, or one line saying which command makes it."""
+    from repro.experiments.evaluation import trained_checkpoint
 
     trained = dataclasses.replace(plan, experiment=EXPERIMENTS[plan.experiment.evaluates])
-    found = latest_checkpoint(trained)
-    if found is None or found[0] < plan.preset.episodes:
+    try:
+        found = trained_checkpoint(trained)
+    except FileNotFoundError:
         raise ReproError(
             f"{plan.experiment.name} plays the trained {trained.experiment.name} policy, and {trained.checkpoint_dir} "
             f"holds no finished one: run `{_same_command(args, trained.experiment.name, resume=False)}` first"
-        )
-    return found[1]
+        ) from None
+    if found[0] < trained.episodes:
+        print(f"{plan.experiment.name}: the finished {trained.experiment.name} run ended after {found[0]} of its "
+              f"{trained.episodes} episodes; playing that policy", file=sys.stderr)  # fmt: skip
+    return found
 
 
-def _deploy(args, plan, checkpoint: Path) -> dict:
+def _deploy(args, plan, checkpoint: tuple[int, Path]) -> dict:
     from repro.experiments import runs
     from repro.experiments.evaluation import evaluate
 

@@ -21,6 +21,7 @@ from repro.experiments.recording import EpisodeRecorder
 from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.rlgames_adapter import env_info
 from repro.experiments.training import latest_checkpoint, rl_games_params, run_metadata
+from repro.results import RUN_FILE, read_run
 
 
 def load_policy(plan: RunPlan, checkpoint: Path):
@@ -35,18 +36,24 @@ def load_policy(plan: RunPlan, checkpoint: Path):
     return player
 
 
-def trained_checkpoint(plan: RunPlan) -> Path:
+def trained_checkpoint(plan: RunPlan) -> tuple[int, Path]:
+    """(episodes trained, checkpoint) of the final policy of the finished run of `plan`.
+
+    A run that finished short of its plan (its last episode lost to an interrupted resume) deploys the policy it ended
+    with; the deployment's run.json records how many episodes that policy had.
+    """
     found = latest_checkpoint(plan)
-    if found is None or found[0] < plan.preset.episodes:
+    finished = (plan.path / RUN_FILE).exists() and read_run(plan.path)["status"] == "finished"
+    if found is None or not (finished or found[0] >= plan.episodes):
         raise FileNotFoundError(
             f"no finished checkpoint of {plan.experiment.name!r} at preset {plan.preset.name!r}, seed {plan.seed} "
             f"in {plan.checkpoint_dir}: run `repro run {plan.experiment.name} --preset {plan.preset.name} "
             f"--seed {plan.seed}` first"
         )
-    return found[1]
+    return found
 
 
-def evaluate(plan: RunPlan, progress: bool = True, checkpoint: Path | None = None) -> dict[str, Any]:
+def evaluate(plan: RunPlan, progress: bool = True, checkpoint: tuple[int, Path] | None = None) -> dict[str, Any]:
     """Play the checkpoint of the experiment `plan.experiment` evaluates, with this experiment's switches.
 
     Writes episodes.csv / epochs.csv / run.json in the training format, for `preset.eval_episodes` episodes.
@@ -55,12 +62,13 @@ def evaluate(plan: RunPlan, progress: bool = True, checkpoint: Path | None = Non
     if not experiment.is_deployment:
         raise ValueError(f"{experiment.name!r} is a training experiment: train it, do not evaluate it")
     trained = dataclasses.replace(plan, experiment=EXPERIMENTS[experiment.evaluates])
-    checkpoint = checkpoint or trained_checkpoint(trained)
+    policy_episodes, checkpoint = checkpoint or trained_checkpoint(trained)
     writer = plan.writer
     if writer.run_path.exists() and writer.read_run()["status"] == "finished":
         return writer.read_run()
     writer.truncate(0)  # a deployment test is short: an interrupted one starts over
-    writer.write_run(run_metadata(plan, {"checkpoint": str(checkpoint), "env": plan.env}, "running"))
+    writer.write_run(run_metadata(plan, {"checkpoint": str(checkpoint), "policy_episodes": policy_episodes, "env": plan.env},
+                                  "running"))
     player = load_policy(trained, checkpoint)
     recorder = EpisodeRecorder.for_plan(plan, progress=progress)
     start = time.perf_counter()

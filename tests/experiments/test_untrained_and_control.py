@@ -122,10 +122,36 @@ def test_deploy_full_plays_the_trained_checkpoint_with_nothing_removed(runs):
     assert run["status"] == "finished"
     played = run["config"]["rl_games"]  # deployment runs record the checkpoint and env there
     assert played["checkpoint"].endswith("full/smoke-seed0/checkpoints/episode0002.pth")
+    assert played["policy_episodes"] == SMOKE.episodes
     assert played["env"]["cpg"] and played["env"]["clamp"] and played["env"]["ego_centric"]
     episodes = loaded.episodes
     assert len(episodes) == SMOKE.eval_episodes * SMOKE.num_robots * 6
     assert episodes["max_gated"].notna().all() and loaded.diagnostics.empty
+
+
+def test_a_run_that_finished_short_of_its_plan_deploys_its_final_policy(runs, tmp_path, capsys):
+    """A finished run whose last episode was lost (an interrupted resume) still deploys: the policy it ended with,
+    its episode count named on stderr and in run.json. An unfinished run is not deployed."""
+    import json
+    import shutil
+
+    from repro.cli import main
+
+    folder, _ = runs
+    trained = tmp_path / "full" / "smoke-seed0"
+    shutil.copytree(folder / "full" / "smoke-seed0", trained)
+    (trained / "checkpoints" / "episode0002.pth").rename(trained / "checkpoints" / "episode0001.pth")
+    command = ["run", "deploy-full", "--preset", "smoke", "--results", str(tmp_path), "--quiet"]
+    assert main(command) == 0
+    assert "ended after 1 of its 2 episodes; playing that policy" in capsys.readouterr().err
+    played = json.loads((tmp_path / "deploy-full" / "smoke-seed0" / "run.json").read_text())["config"]["rl_games"]
+    assert played["policy_episodes"] == 1 and played["checkpoint"].endswith("episode0001.pth")
+
+    meta = json.loads((trained / "run.json").read_text())
+    (trained / "run.json").write_text(json.dumps(meta | {"status": "running"}))
+    shutil.rmtree(tmp_path / "deploy-full")
+    assert main(command) == 1
+    assert "holds no finished one" in capsys.readouterr().err
 
 
 def test_an_untrained_floor_stops_after_floor_episodes_at_any_preset(tmp_path):
