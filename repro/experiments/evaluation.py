@@ -67,8 +67,8 @@ def evaluate(plan: RunPlan, progress: bool = True, checkpoint: tuple[int, Path] 
     if writer.run_path.exists() and writer.read_run()["status"] == "finished":
         return writer.read_run()
     writer.truncate(0)  # a deployment test is short: an interrupted one starts over
-    writer.write_run(run_metadata(plan, {"checkpoint": str(checkpoint), "policy_episodes": policy_episodes, "env": plan.env},
-                                  "running"))
+    played = {"checkpoint": str(checkpoint), "policy_episodes": policy_episodes, "env": plan.env}
+    writer.write_run(run_metadata(plan, played, "running"))
     player = load_policy(trained, checkpoint)
     recorder = EpisodeRecorder.for_plan(plan, progress=progress)
     start = time.perf_counter()
