@@ -320,7 +320,9 @@ def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
     parent's passes: they were judged by its passing scores), and that checkpoint (optimizer included) becomes this
     run's; run.json records `forked_from`. Training then continues from it with this plan's settings (its reward
     structure, learning-rate schedule, ...), so the fork and the parent's own continuation are an A/B from the same
-    policy. Returns the episode the fork continues from.
+    policy. A restored policy keeps its learnt action noise, so a fork with another `ppo.sigma_init` restarts the
+    noise at that log standard deviation (recorded as `forked_from.sigma_reset`). Returns the episode the fork
+    continues from.
 
     Raises:
         ReproError: `parent` holds no run or no resumable checkpoint (a finished run keeps only its policy), or
@@ -343,9 +345,19 @@ def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
                          (DIAGNOSTICS_FILE, writer.append_diagnostics)):  # fmt: skip
         rows = tables[file]
         append(rows.loc[rows["episode"] < episode].drop(columns=["experiment", "preset", "seed"]))
+    forked = {"run": str(parent), "episode": episode, "git_commit": meta.get("git_commit")}
+    sigma_init = plan.preset.ppo.sigma_init
+    reset_noise = sigma_init != meta["config"]["preset"]["ppo"]["sigma_init"]
+    if reset_noise and not plan.preset.ppo.fixed_sigma:
+        raise ReproError(f"--fork-from {parent}: ppo.sigma_init can restart only a learnt per-joint noise "
+                         "(ppo.fixed_sigma=true), not one the network outputs")  # fmt: skip
     plan.checkpoint_dir.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(found[-1], plan.checkpoint_dir / found[-1].name)
-    forked = {"run": str(parent), "episode": episode, "git_commit": meta.get("git_commit")}
+    if reset_noise:
+        state = torch.load(found[-1], map_location="cpu", weights_only=False)
+        state["model"]["a2c_network.sigma"].fill_(sigma_init)
+        torch.save(state, plan.checkpoint_dir / found[-1].name)
+        forked["sigma_reset"] = sigma_init
     writer.write_run(run_metadata(plan, rl_games_params(plan, episode), "running", episodes_done=episode,
                                   fingerprint=fingerprint, forked_from=forked))  # fmt: skip
     return episode

@@ -15,7 +15,7 @@ from repro.errors import ReproError
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
-from repro.experiments.training import train
+from repro.experiments.training import fork, train
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
@@ -171,6 +171,19 @@ def test_fork_continues_a_killed_run_from_its_checkpoint_with_its_own_settings(t
     assert copied.equals(parent_rows[parent_rows["episode"] == 0][columns].reset_index(drop=True))
     assert {f.name: f.read_bytes() for f in parent.glob("*.csv")} == parent_files
     assert (parent / "checkpoints" / "episode0001.pth").exists()
+
+    def sigma(run):
+        state = torch.load(run / "checkpoints" / "episode0001.pth", map_location="cpu", weights_only=False)
+        return state["model"]["a2c_network.sigma"]
+
+    learnt = sigma(parent)
+    quieter = dataclasses.replace(SMOKE, name="smoke-quieter", episodes=3,
+                                  ppo=dataclasses.replace(SMOKE.ppo, sigma_init=-1.0))  # fmt: skip
+    plan = RunPlan(EXPERIMENTS["full"], quieter, 0, tmp_path)
+    assert fork(plan, parent, {}) == 1
+    assert torch.equal(sigma(plan.path), torch.full_like(learnt, -1.0)) and not torch.equal(learnt, sigma(plan.path))
+    assert plan.writer.read_run()["forked_from"]["sigma_reset"] == -1.0
+    assert torch.equal(sigma(parent), learnt)
 
 
 def test_fork_refuses_a_finished_run_and_its_own_folder(results, tmp_path):
