@@ -230,10 +230,12 @@ def deployment_keeps(experiment: str, paper_ratios: dict[str, float | None], pap
         if missing:
             return missing
         control = results.select(experiment=DEPLOY_CONTROL).episodes
-        if not any(_median_passes(results, DEPLOY_CONTROL, "stand")):
-            return Finding("-", NOT_AT_SCALE, "the trained policy does not stand, so there is no standing or "
-                           "walking to lose")  # fmt: skip
         ratios = stats.deployment_ratio(control, results.select(experiment=experiment).episodes)["ratio"]
+        if not any(_median_passes(results, DEPLOY_CONTROL, "stand")):  # what it keeps of the skills it has
+            reached = [s for s in SKILL_ORDER if any(_median_passes(results, DEPLOY_CONTROL, s))]
+            ours = ", ".join(f"{SKILL_LABELS[s]} {ratios.get(s, np.nan):.0%}" for s in reached)
+            return Finding(f"{ours} of the control's median maximum reward" if reached else "-", NOT_AT_SCALE,
+                           "the trained policy does not stand, so there is no standing or walking to lose")  # fmt: skip
         ours = ", ".join(f"{SKILL_LABELS[s]} {ratios.get(s, np.nan):.0%}" + ("" if r is None else f" (paper {r:.0%})")
                          for s, r in paper_ratios.items()) + " of the control's median maximum reward"  # fmt: skip
         kept = [ratios.get(s, np.nan) for s in paper_ratios]

@@ -104,9 +104,19 @@ def test_deployment_ratios_need_a_control_that_stands(tmp_path):
         write_run(root, "deploy-full", 0, {"stand": control_stands, "walk": control_stands})
         write_run(root, "deploy-no-clamp", 0, {}, rewards={"stand": 0.5, "walk": 0.4})
     assert finding(tmp_path / "a", "deploy-no-clamp").verdict == claims.NOT_AT_SCALE
+    assert finding(tmp_path / "a", "deploy-no-clamp").ours == "-"  # the control's median robot passes nothing
     found = finding(tmp_path / "b", "deploy-no-clamp")
     assert found.verdict == claims.REPRODUCED
     assert f"walk {0.4 / PASSING:.0%} (paper 90%), stand {0.5 / PASSING:.0%} (paper 83%)" in found.ours
+
+
+def test_a_deployment_of_a_policy_that_does_not_stand_shows_what_it_keeps_of_the_skills_it_has(tmp_path):
+    write_run(tmp_path, "deploy-full", 0, {"roll_over": ROBOTS, "kneel": ROBOTS})
+    write_run(tmp_path, "deploy-no-cpg", 0, {}, rewards={"roll_over": 0.45})
+    found = finding(tmp_path, "deploy-no-cpg")
+    assert found.verdict == claims.NOT_AT_SCALE
+    kept = f"roll over {0.45 / PASSING:.0%}, kneel {FAILING / PASSING:.0%}"  # no robot of it passes kneel
+    assert found.ours == f"{kept} of the control's median maximum reward"
 
 
 def test_the_table_has_one_row_per_claim(tmp_path):
