@@ -38,7 +38,8 @@ from repro.plots.forks import write_forks
 from repro.results import SKILL_ORDER, Results, ResultsError, RunKey, load_results
 
 # Presets in the order figures prefer them when results hold several (the largest-scale one first).
-FIRST_EPISODES = 10  # panel (c) shows episodes 0-10, as the paper does
+FIRST_EPISODES = 10  # panel (c) shows the first 10 episodes, as the paper does
+FIRST_SHOWN = 1  # episodes are shown counted from 1, as the paper and the tables count (episodes.csv: from 0)
 BAND_ALPHA = 0.25
 REWARD_LIMITS = (0.0, 1.02)  # raw skill rewards are in [0, 1]
 DPI = 120
@@ -153,8 +154,8 @@ def plot_pass_fraction(data: pd.DataFrame, ax: Axes | None = None, floor: pd.Ser
         rows = data.loc[data["skill"] == skill].sort_values("episode")
         if not rows.empty:
             marker = "o" if len(rows) <= MARKER_MAX_POINTS else None
-            ax.plot(rows["episode"], rows["fraction"], color=SKILL_COLOURS[skill], label=SKILL_LABELS[skill],
-                    gid=skill, marker=marker, markersize=3)  # fmt: skip
+            ax.plot(rows["episode"] + FIRST_SHOWN, rows["fraction"], color=SKILL_COLOURS[skill],
+                    label=SKILL_LABELS[skill], gid=skill, marker=marker, markersize=3)  # fmt: skip
     if data.empty:
         _no_data(ax, "no complete episode yet")
     _floor(ax, floor)
@@ -171,15 +172,16 @@ def _skill_curves(data: pd.DataFrame, ax: Axes | None, x: str, window: tuple[int
     ax = _axes(ax)
     if window is not None:
         data = data.loc[data[x].between(*window)]
+    shift = FIRST_SHOWN if x == "episode" else 0
     for skill in SKILL_ORDER:
         rows = data.loc[data["skill"] == skill].sort_values(x)
         if not rows.empty:
-            _curve(ax, rows[x].to_numpy(), rows, SKILL_COLOURS[skill], SKILL_LABELS[skill], skill)
+            _curve(ax, rows[x].to_numpy() + shift, rows, SKILL_COLOURS[skill], SKILL_LABELS[skill], skill)
     if data.empty:
         _no_data(ax, empty)
     _floor(ax, floor)
     if window is not None:
-        ax.set_xlim(*window)
+        ax.set_xlim(window[0] + shift, window[1] + shift)
     top = float(data["q3"].max()) * 1.02 if not data.empty else 0.0  # gated sums over several edges may pass 1
     ax.set_ylim(REWARD_LIMITS[0], max(REWARD_LIMITS[1], top))
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -206,7 +208,7 @@ def plot_skill_comparison(data: pd.DataFrame, ax: Axes | None = None, skill: str
     for experiment in _experiment_order(rows["experiment"]):
         curve = rows.loc[rows["experiment"] == experiment].sort_values("episode")
         colour = EXPERIMENT_COLOURS.get(experiment, "0.5")
-        _curve(ax, curve["episode"].to_numpy(), curve, colour, experiment, experiment)
+        _curve(ax, curve["episode"].to_numpy() + FIRST_SHOWN, curve, colour, experiment, experiment)
     if rows.empty:
         _no_data(ax, "no complete episode yet")
     ax.set_title(SKILL_LABELS[skill])
@@ -282,8 +284,8 @@ def training_figure(results: Results, experiment: str) -> Figure:
     """The paper's four-panel training figure for one experiment (e.g. Fig. training_all for `full`), and two more.
 
     (a) maximum raw reward per episode over all episodes; (b) reward progression within the best episode, per
-    epoch; (c) (a) for episodes 0-10; (d) (b) magnified around the stand-up; (e) maximum gated reward per episode
-    (what each skill earned under the reward structure: advanced skills only once a preceding one passed, as the
+    epoch; (c) (a) for the first 10 episodes; (d) (b) magnified around the stand-up; (e) maximum gated reward per
+    episode (what each skill earned under the reward structure: advanced skills only once a preceding one passed, as the
     paper's curves show); (f) fraction of robots passing each skill per episode. Where the experiment's floor (an
     untrained control, `repro.plots.floor_experiment`: `untrained-no-clamp` for `no-clamp`, else `untrained`) has a
     run at the same preset, its median is drawn dashed in every panel: a skill is learned only above that floor.
@@ -313,8 +315,8 @@ def training_figure(results: Results, experiment: str) -> Figure:
     (ax_a, ax_b), (ax_c, ax_d), (ax_e, ax_f) = fig.subplots(3, 2)
     plot_max_reward(quartiles, ax_a, floor=floor.get("max_reward"))
     ax_a.set_title("(a) Maximum reward over all episodes")
-    plot_max_reward(quartiles, ax_c, episodes=(0, FIRST_EPISODES), floor=floor.get("max_reward"))
-    ax_c.set_title(f"(c) Maximum reward, episodes 0-{FIRST_EPISODES}")
+    plot_max_reward(quartiles, ax_c, episodes=(0, FIRST_EPISODES - 1), floor=floor.get("max_reward"))
+    ax_c.set_title(f"(c) Maximum reward, episodes {FIRST_SHOWN}-{FIRST_EPISODES - 1 + FIRST_SHOWN}")
     if chosen is None:
         for ax, name in ((ax_b, "(b)"), (ax_d, "(d)")):
             _no_data(ax, "no epoch rows")
@@ -325,9 +327,9 @@ def training_figure(results: Results, experiment: str) -> Figure:
         window = stats.standup_window(progression)
         which = "in progress" if in_progress else "best"
         plot_progression(progression, ax_b, floor=floor.get("median"))
-        ax_b.set_title(f"(b) Reward progression within episode {episode} ({which}, seed {seed})")
+        ax_b.set_title(f"(b) Reward progression within episode {episode + FIRST_SHOWN} ({which}, seed {seed})")
         plot_progression(progression, ax_d, epochs=window, floor=floor.get("median"))
-        ax_d.set_title(f"(d) Episode {episode} magnified, epochs {window[0]}-{window[1]}")
+        ax_d.set_title(f"(d) Episode {episode + FIRST_SHOWN} magnified, epochs {window[0]}-{window[1]}")
     stale = sorted(k.seed for k in data.legacy_runs)
     missing = "not recorded: episodes.csv predates gated rewards" if stale else "no complete episode yet"
     plot_max_reward(gated, ax_e, floor=floor.get("max_gated"), ylabel="max gated skill reward", empty=missing)
@@ -425,7 +427,8 @@ def deployment_figure(results: Results) -> Figure:
             continue
         seed, episode = chosen
         plot_progression(stats.epoch_progression(data.epochs, seed, episode), ax)
-        ax.set_title(f"{name}: episode {episode}, seed {seed}\n{_robots(results.runs, name)}", fontsize=10)
+        title = f"{name}: episode {episode + FIRST_SHOWN}, seed {seed}\n{_robots(results.runs, name)}"
+        ax.set_title(title, fontsize=10)
         if ax is not top[0]:
             ax.set_ylabel("")
             ax.tick_params(labelleft=False)

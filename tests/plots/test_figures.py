@@ -67,9 +67,10 @@ def assert_curves(ax: Axes, expected: dict[str, pd.DataFrame], x: str) -> None:
 
 
 def quartiles_by_episode(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Independent quartiles of max_reward across robots per episode (numpy percentiles)."""
+    """Independent quartiles of max_reward across robots per episode (numpy percentiles), episodes counted from 1
+    as the figures show them."""
     rows = [
-        {"episode": e, "q1": np.percentile(v, 25), "median": np.percentile(v, 50), "q3": np.percentile(v, 75)}
+        {"episode": e + 1, "q1": np.percentile(v, 25), "median": np.percentile(v, 50), "q3": np.percentile(v, 75)}
         for e, v in episodes.groupby("episode")["max_reward"]
     ]
     return pd.DataFrame(rows)
@@ -107,7 +108,7 @@ def test_training_figure_draws_the_fixture(results_dir, results):
     per_skill = {s: quartiles_by_episode(episodes[episodes["skill"] == s]) for s in SKILL_ORDER}
     assert_curves(ax_a, per_skill, "episode")
     assert_curves(ax_c, {s: q[q["episode"] <= 10] for s, q in per_skill.items()}, "episode")
-    assert ax_c.get_xlim() == (0, 10)
+    assert ax_c.get_xlim() == (1, 10) and ax_c.get_title().endswith("episodes 1-10")
 
     untrained = raw(results_dir, "untrained", "episodes.csv")
     floor = untrained.groupby("skill")["max_reward"].median()
@@ -118,7 +119,7 @@ def test_training_figure_draws_the_fixture(results_dir, results):
     scores = episodes.groupby(["episode", "skill"])["max_reward"].median().groupby("episode").sum()
     best = int(scores.idxmax())
     assert best != episodes["episode"].max()  # the fixture peaks mid-run, so "best" differs from "last"
-    assert f"episode {best}" in ax_b.get_title()
+    assert f"episode {best + 1} " in ax_b.get_title()
     within = epochs[epochs["episode"] == best]
     assert_curves(ax_b, {s: within[within["skill"] == s] for s in SKILL_ORDER}, "epoch")
     first, last = (int(round(v)) for v in ax_d.get_xlim())
@@ -220,7 +221,7 @@ def test_run_in_progress_draws_the_episodes_it_has(tmp_path):
     written = figures.main(tmp_path, tmp_path / "out", log=lambda m: None)
     assert {"training_full.png", "training_no-cpg.png"} <= {p.name for p in written}
     no_cpg = figures.training_figure(load_results(tmp_path), "no-cpg")
-    np.testing.assert_array_equal(lines_by_gid(no_cpg.axes[0])["walk"][0], [0, 1, 2])
+    np.testing.assert_array_equal(lines_by_gid(no_cpg.axes[0])["walk"][0], [1, 2, 3])
 
 
 def test_bad_input_raises_naming_file(results_dir, tmp_path):

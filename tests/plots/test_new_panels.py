@@ -37,7 +37,7 @@ def test_gated_and_pass_panels_with_their_floors(results_dir, results):
     share = episodes.groupby(["skill", "episode"])["passed"].mean()
     lines = lines_by_gid(ax_f)
     for skill in SKILL_ORDER:
-        np.testing.assert_array_equal(lines[skill][0], np.arange(len(share[skill])))
+        np.testing.assert_array_equal(lines[skill][0], np.arange(len(share[skill])) + 1)  # counted from 1
         np.testing.assert_allclose(lines[skill][1], share[skill].to_numpy())
     pass_floor = untrained.groupby("skill")["passed"].mean()
     assert floor_by_skill(ax_f) == pytest.approx({s: pass_floor[s] for s in SKILL_ORDER})
