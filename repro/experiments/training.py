@@ -352,12 +352,13 @@ def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
         raise ReproError(f"--fork-from {parent}: ppo.sigma_init can restart only a learnt per-joint noise "
                          "(ppo.fixed_sigma=true), not one the network outputs")  # fmt: skip
     plan.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(found[-1], plan.checkpoint_dir / found[-1].name)
     if reset_noise:
         state = torch.load(found[-1], map_location="cpu", weights_only=False)
         state["model"]["a2c_network.sigma"].fill_(sigma_init)
         torch.save(state, plan.checkpoint_dir / found[-1].name)
         forked["sigma_reset"] = sigma_init
+    else:
+        shutil.copyfile(found[-1], plan.checkpoint_dir / found[-1].name)
     writer.write_run(run_metadata(plan, rl_games_params(plan, episode), "running", episodes_done=episode,
                                   fingerprint=fingerprint, forked_from=forked))  # fmt: skip
     return episode

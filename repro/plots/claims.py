@@ -231,13 +231,17 @@ def deployment_keeps(experiment: str, paper_ratios: dict[str, float | None], pap
             return missing
         control = results.select(experiment=DEPLOY_CONTROL).episodes
         ratios = stats.deployment_ratio(control, results.select(experiment=experiment).episodes)["ratio"]
+
+        def kept(skill: str, paper_ratio: float | None = None) -> str:
+            return f"{SKILL_LABELS[skill]} {ratios.get(skill, np.nan):.0%}" + (
+                "" if paper_ratio is None else f" (paper {paper_ratio:.0%})")  # fmt: skip
+
+        of_control = " of the control's median maximum reward"
         if not any(_median_passes(results, DEPLOY_CONTROL, "stand")):  # what it keeps of the skills it has
             reached = [s for s in SKILL_ORDER if any(_median_passes(results, DEPLOY_CONTROL, s))]
-            ours = ", ".join(f"{SKILL_LABELS[s]} {ratios.get(s, np.nan):.0%}" for s in reached)
-            return Finding(f"{ours} of the control's median maximum reward" if reached else "-", NOT_AT_SCALE,
+            return Finding(", ".join(map(kept, reached)) + of_control if reached else "-", NOT_AT_SCALE,
                            "the trained policy does not stand, so there is no standing or walking to lose")  # fmt: skip
-        ours = ", ".join(f"{SKILL_LABELS[s]} {ratios.get(s, np.nan):.0%}" + ("" if r is None else f" (paper {r:.0%})")
-                         for s, r in paper_ratios.items()) + " of the control's median maximum reward"  # fmt: skip
+        ours = ", ".join(kept(s, r) for s, r in paper_ratios.items()) + of_control
         kept = [ratios.get(s, np.nan) for s in paper_ratios]
         if all(k >= 1.0 for k in kept):
             return Finding(ours, CONTRADICTED, "it keeps all of the control's reward")
