@@ -5,7 +5,8 @@ variant of `cpu-episodes2`). Its floor is the `untrained` run of the same preset
 the longest shorter name it was renamed from (down to the base): a setting that changes neither the initial
 policy nor how its actions are sampled (the learning rate, its schedule) leaves the untrained run as it is, so
 such variants share the floor of the preset they vary; the table says which floor each row uses. Robots of every
-seed are pooled, as everywhere in the figures.
+seed are pooled, as everywhere in the figures. Variants are compared at equal robot-steps (episodes x robots), so a
+variant with more robots (`--set num_robots=64`) sits beside the base's later episodes.
 """
 
 from __future__ import annotations
@@ -50,11 +51,15 @@ def floor_preset(results: Results, preset: str, base: str) -> str | None:
 
 
 def _median_best(results: Results, experiment: str, preset: str) -> pd.DataFrame:
-    """Per (episode, skill): quartiles of the robots' best raw reward and the fraction passing, seeds pooled."""
+    """Per (episode, skill): quartiles of the robots' best raw reward and the fraction passing, seeds pooled, and the
+    robot-steps per robot count of one seed by the episode's end."""
     rows = results.select(experiment=experiment, preset=preset).episodes
     out = stats.episode_summary(rows)[["episode", "skill", "q1", "median", "q3", "robots", "passing"]]
-    seeds = rows.groupby(["episode", "skill"])["seed"].agg(lambda s: ",".join(map(str, sorted(set(s)))))
-    return out.merge(seeds.rename("seeds").reset_index(), on=["episode", "skill"])
+    per_episode = rows.groupby(["episode", "skill"])
+    seeds = per_episode["seed"].agg(lambda s: ",".join(map(str, sorted(set(s)))))
+    steps = per_episode["global_step"].max()  # one seed's robot-steps at the episode's end (seeds run alike)
+    return out.merge(seeds.rename("seeds").reset_index(), on=["episode", "skill"]).merge(
+        steps.rename("robot_steps").reset_index(), on=["episode", "skill"])
 
 
 def study_rows(results: Results, base: str) -> pd.DataFrame:
@@ -96,7 +101,8 @@ def _diagnostics(results: Results, preset: str) -> tuple[float, float]:
 
 
 def study_figure(results: Results, base: str) -> Figure:
-    """One panel per early skill: each variant's median best reward per episode (quartile band), its floor dashed."""
+    """One panel per early skill: each variant's median best reward at the end of each episode, against its robot-steps
+    (quartile band, the episode numbered on the point), its floor dashed."""
     rows = study_rows(results, base)
     variants = list(dict.fromkeys(rows["variant"]))
     fig = Figure(figsize=(5.5 * len(STUDY_SKILLS), 4.2), layout="constrained")
@@ -107,17 +113,19 @@ def study_figure(results: Results, base: str) -> Figure:
             part = rows.loc[(rows["variant"] == variant) & (rows["skill"] == skill)].sort_values("episode")
             if part.empty:
                 continue
-            x = part["episode"] + 1  # episodes counted from 1, as the paper counts
+            x = part["robot_steps"] / 1e3
             seeds = ",".join(sorted(set(",".join(part["seeds"]).split(",")), key=int))
             label = f"{variant.removeprefix(base).lstrip('-') or 'base'} (seeds {seeds})"
             ax.fill_between(x, part["q1"], part["q3"], color=colours[variant], alpha=BAND_ALPHA, linewidth=0)
             ax.plot(x, part["median"], color=colours[variant], marker="o", label=label, gid=f"study:{variant}")
+            for x_at, y_at, episode in zip(x, part["median"], part["episode"], strict=True):
+                ax.annotate(str(episode + 1), (x_at, y_at), textcoords="offset points", xytext=(4, 4), fontsize=7,
+                            color=colours[variant])  # fmt: skip  # episodes counted from 1, as the paper counts
             if part["floor_median"].notna().any():
                 ax.plot(x, part["floor_median"], color=colours[variant], gid=f"floor:{variant}", **FLOOR_STYLE)
         ax.set_title(f"{SKILL_LABELS[skill]}: median robot's best reward", fontsize=10)
-        ax.set_xlabel("episode")
+        ax.set_xlabel("robot-steps per seed (thousands; numbers: the episode)")
         ax.set_ylim(0.0, 1.02)
-        ax.xaxis.get_major_locator().set_params(integer=True)
     axes[0].set_ylabel("best reward in the episode (band: quartiles)")
     axes[-1].legend(fontsize=8, title="variant (dashed: its untrained floor)", title_fontsize=8)
     fig.suptitle(f"Learning study: variants of preset {base}, full vs the untrained floor; robots of all seeds pooled",
@@ -134,12 +142,12 @@ def study_markdown(results: Results, base: str) -> str:
         "",
         "Each cell: `full`'s median robot's best reward in the episode (the share of robots passing) / the untrained "
         "floor's. Robots of every seed pooled. KL: the first update's (median over seeds); std: the action standard "
-        "deviation at the last update.",
+        "deviation at the last update. Robot-steps: one seed's, by the episode's end (compare variants at equal ones).",
         "",
-        "| variant | seeds (floor: preset, seeds) | episode | "
+        "| variant | seeds (floor: preset, seeds) | episode | robot-steps | "
         + " | ".join(f"{SKILL_LABELS[s]}: full / floor" for s in STUDY_SKILLS)
         + " | first KL | final std |",
-        "|---|---|---:|" + "---:|" * len(STUDY_SKILLS) + "---:|---:|",
+        "|---|---|---:|---:|" + "---:|" * len(STUDY_SKILLS) + "---:|---:|",
     ]
     for variant, part in rows.groupby("variant", sort=False):
         kl, std = _diagnostics(results, variant)
@@ -154,7 +162,8 @@ def study_markdown(results: Results, base: str) -> str:
                     "-" if pd.isna(r["floor_median"]) else f"{r['floor_median']:.2f} ({r['floor_passing']:.0%})"
                 )
                 cells.append(f"{r['median']:.2f} ({r['passing']:.0%}) / {floor_cell}")
-            lines.append(f"| {variant} | {who} | {episode + 1} | " + " | ".join(cells) + f" | {kl:.2f} | {std:.2f} |")
+            head = f"| {variant} | {who} | {episode + 1} | {first['robot_steps']:,} | "
+            lines.append(head + " | ".join(cells) + f" | {kl:.2f} | {std:.2f} |")
     return "\n".join(lines) + "\n"
 
 

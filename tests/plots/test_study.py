@@ -11,8 +11,9 @@ from repro.results import ResultsError, RunWriter, load_results
 
 BASE = "cpu-episodes2"
 OTHER_ROBOT = f"{BASE}-icub-v2_7"
+MORE_ROBOTS = f"{BASE}-num_robots8"
 VARIANTS = {BASE: 0.3, f"{BASE}-sigma_init-1.0": 0.6, f"{BASE}-learning_rate0.001": 0.4, OTHER_ROBOT: 0.2,
-            f"{OTHER_ROBOT}-learning_rate0.001": 0.5}  # fmt: skip
+            f"{OTHER_ROBOT}-learning_rate0.001": 0.5, MORE_ROBOTS: 0.3}  # fmt: skip
 EPISODES = 3
 
 
@@ -22,7 +23,8 @@ def results(tmp_path_factory):
     rng = np.random.default_rng(5)
     for preset in VARIANTS:
         for seed in (0, 1):
-            fake_run(RunWriter(root, "full", preset, seed), rng, EPISODES, robots=4, epochs=3)
+            fake_run(RunWriter(root, "full", preset, seed), rng, EPISODES, robots=8 if preset == MORE_ROBOTS else 4,
+                     epochs=3)  # fmt: skip
     # floors: the base's, and the sigma variant's own (it changes the initial policy's sampling); not the lr one
     for preset in (BASE, f"{BASE}-sigma_init-1.0", OTHER_ROBOT):
         fake_run(RunWriter(root, "untrained", preset, 0), rng, EPISODES, robots=4, epochs=3)
@@ -55,6 +57,17 @@ def test_rows_pool_seeds_and_match_the_episode_rows(results):
     assert pick["floor_median"] == pytest.approx(floor["max_reward"].median())
 
 
+def test_variants_line_up_at_equal_robot_steps(results):
+    """A variant with twice the robots reaches, in each episode, the robot-steps of the base's episode twice as far:
+    the figure's x is the robot-steps, so the two are compared at equal experience."""
+    rows = study.study_rows(results, BASE).query("skill == 'roll_over'")
+    steps = {v: part.sort_values("episode")["robot_steps"].tolist() for v, part in rows.groupby("variant")}
+    assert steps[BASE] == [12, 24, 36] and steps[MORE_ROBOTS] == [24, 48, 72]  # 3 epochs x 4 or 8 robots each
+    axes = study.study_figure(results, BASE).axes
+    curve = next(line for line in axes[0].get_lines() if line.get_gid() == f"study:{MORE_ROBOTS}")
+    assert list(curve.get_xdata()) == pytest.approx([0.024, 0.048, 0.072])
+
+
 def test_figure_and_table_draw_every_variant(results):
     """The figure has a curve and a floor per variant on each skill's panel; the table a row per variant and
     episode, naming the floor it used."""
@@ -65,7 +78,7 @@ def test_figure_and_table_draw_every_variant(results):
     table = study.study_markdown(results, BASE)
     rows = [line for line in table.splitlines() if line.startswith(f"| {BASE}")]
     assert len(rows) == len(VARIANTS) * EPISODES
-    assert f"| {BASE}-learning_rate0.001 | 0,1 ({BASE}, 0) | 1 |" in table
+    assert f"| {BASE}-learning_rate0.001 | 0,1 ({BASE}, 0) | 1 | 12 |" in table  # 3 epochs x 4 robots
 
 
 def test_cli_draws_the_study_and_names_a_missing_base(results, tmp_path, capsys):
