@@ -327,7 +327,7 @@ def training_figure(results: Results, experiment: str) -> Figure:
         window = stats.standup_window(progression)
         which = "in progress" if in_progress else "best"
         plot_progression(progression, ax_b, floor=floor.get("median"))
-        ax_b.set_title(f"(b) Reward progression within episode {episode + FIRST_SHOWN} ({which}, seed {seed})")
+        ax_b.set_title(f"(b) Within episode {episode + FIRST_SHOWN} ({which}, seed {seed}), per epoch")
         plot_progression(progression, ax_d, epochs=window, floor=floor.get("median"))
         ax_d.set_title(f"(d) Episode {episode + FIRST_SHOWN} magnified, epochs {window[0]}-{window[1]}")
     stale = sorted(k.seed for k in data.legacy_runs)
@@ -344,7 +344,7 @@ def training_figure(results: Results, experiment: str) -> Figure:
         notes.append(f"no {floor_experiment(experiment)} floor at this preset")
     if stale:
         notes.append(f"seed(s) {','.join(map(str, stale))}: old episodes.csv (no gated rewards, no pass steps)")
-    fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(data.runs)}; {'; '.join(notes)}")
+    fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(data.runs)}\n{'; '.join(notes)}")
     _legend(fig, ax_a if not quartiles.empty else ax_b)
     return fig
 
