@@ -68,6 +68,8 @@ def study_rows(results: Results, base: str) -> pd.DataFrame:
     frames = []
     for preset in study_variants(results, base):
         trained = _median_best(results, TRAINED, preset)
+        if trained.empty:  # a run still in its first episode
+            continue
         trained.insert(0, "variant", preset)
         floor = floor_preset(results, preset, base)
         trained["floor_preset"] = floor

@@ -12,6 +12,7 @@ from repro.results import ResultsError, RunWriter, load_results
 BASE = "cpu-episodes2"
 OTHER_ROBOT = f"{BASE}-icub-v2_7"
 MORE_ROBOTS = f"{BASE}-num_robots8"
+STARTING = f"{BASE}-learning_rate0.01"  # a variant whose run has not finished its first episode
 VARIANTS = {BASE: 0.3, f"{BASE}-sigma_init-1.0": 0.6, f"{BASE}-learning_rate0.001": 0.4, OTHER_ROBOT: 0.2,
             f"{OTHER_ROBOT}-learning_rate0.001": 0.5, MORE_ROBOTS: 0.3}  # fmt: skip
 EPISODES = 3
@@ -29,6 +30,10 @@ def results(tmp_path_factory):
     for preset in (BASE, f"{BASE}-sigma_init-1.0", OTHER_ROBOT):
         fake_run(RunWriter(root, "untrained", preset, 0), rng, EPISODES, robots=4, epochs=3)
     fake_run(RunWriter(root, "full", "cpu-episodes4", 0), rng, EPISODES, robots=4, epochs=3)  # not a variant
+    RunWriter(root, "full", STARTING, 0).write_run(
+        {"status": "running", "num_robots": 4, "config": {}, "git_commit": None, "versions": {}, "machine": "test",
+         "wall_time": None, "steps_per_second": None}
+    )  # fmt: skip  # no episode yet
     return load_results(root)
 
 
@@ -36,7 +41,7 @@ def test_variants_and_their_floors(results):
     """The base comes first, then its variants; a variant without its own untrained run uses the floor of the preset
     it varies (another robot's for that robot's variants); a preset that only shares the prefix's letters is not a
     variant."""
-    assert study.study_variants(results, BASE) == [BASE, *sorted(set(VARIANTS) - {BASE})]
+    assert study.study_variants(results, BASE) == [BASE, *sorted(set(VARIANTS) - {BASE} | {STARTING})]
     assert study.floor_preset(results, f"{BASE}-sigma_init-1.0", BASE) == f"{BASE}-sigma_init-1.0"
     assert study.floor_preset(results, f"{BASE}-learning_rate0.001", BASE) == BASE
     assert study.floor_preset(results, f"{OTHER_ROBOT}-learning_rate0.001", BASE) == OTHER_ROBOT  # its own robot's
@@ -47,7 +52,7 @@ def test_variants_and_their_floors(results):
 def test_rows_pool_seeds_and_match_the_episode_rows(results):
     """Each row's median is the median over both seeds' robots, and its floor is the floor run's same episode."""
     rows = study.study_rows(results, BASE)
-    assert set(rows["variant"]) == set(VARIANTS) and set(rows["seeds"]) == {"0,1"}
+    assert set(rows["variant"]) == set(VARIANTS) and set(rows["seeds"]) == {"0,1"}  # not STARTING: no episode yet
     episodes = results.episodes
     pick = rows.loc[(rows["variant"] == BASE) & (rows["skill"] == "kneel") & (rows["episode"] == 1)].iloc[0]
     trained = episodes.query("experiment == 'full' and preset == @BASE and skill == 'kneel' and episode == 1")
