@@ -51,8 +51,8 @@ def floor_preset(results: Results, preset: str, base: str) -> str | None:
 
 
 def _median_best(results: Results, experiment: str, preset: str) -> pd.DataFrame:
-    """Per (episode, skill): quartiles of the robots' best raw reward and the fraction passing, seeds pooled, and the
-    robot-steps per robot count of one seed by the episode's end."""
+    """Per (episode, skill): quartiles of the robots' best raw reward and the fraction passing, seeds pooled, and
+    one seed's robot-steps by the episode's end."""
     rows = results.select(experiment=experiment, preset=preset).episodes
     out = stats.episode_summary(rows)[["episode", "skill", "q1", "median", "q3", "robots", "passing"]]
     per_episode = rows.groupby(["episode", "skill"])
@@ -120,9 +120,9 @@ def study_figure(results: Results, base: str) -> Figure:
             label = f"{variant.removeprefix(base).lstrip('-') or 'base'} (seeds {seeds})"
             ax.fill_between(x, part["q1"], part["q3"], color=colours[variant], alpha=BAND_ALPHA, linewidth=0)
             ax.plot(x, part["median"], color=colours[variant], marker="o", label=label, gid=f"study:{variant}")
-            for x_at, y_at, episode in zip(x, part["median"], part["episode"], strict=True):
+            for x_at, y_at, episode in zip(x, part["median"], part["episode"], strict=True):  # counted from 1
                 ax.annotate(str(episode + 1), (x_at, y_at), textcoords="offset points", xytext=(4, 4), fontsize=7,
-                            color=colours[variant])  # fmt: skip  # episodes counted from 1, as the paper counts
+                            color=colours[variant])  # fmt: skip
             if part["floor_median"].notna().any():
                 ax.plot(x, part["floor_median"], color=colours[variant], gid=f"floor:{variant}", **FLOOR_STYLE)
         ax.set_title(f"{SKILL_LABELS[skill]}: median robot's best reward", fontsize=10)
