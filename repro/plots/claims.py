@@ -242,8 +242,7 @@ def deployment_keeps(experiment: str, paper_ratios: dict[str, float | None], pap
             return Finding(", ".join(map(kept, reached)) + of_control if reached else "-", NOT_AT_SCALE,
                            "the trained policy does not stand, so there is no standing or walking to lose")  # fmt: skip
         ours = ", ".join(kept(s, r) for s, r in paper_ratios.items()) + of_control
-        kept = [ratios.get(s, np.nan) for s in paper_ratios]
-        if all(k >= 1.0 for k in kept):
+        if all(ratios.get(s, np.nan) >= 1.0 for s in paper_ratios):
             return Finding(ours, CONTRADICTED, "it keeps all of the control's reward")
         return Finding(ours, REPRODUCED, "it keeps less than the control")
 
