@@ -130,6 +130,9 @@ CRAWL_SPEED = 0.15  # m/s, the same for crawling (half the walking target)
 FOOT_BODIES = ("l_ankle_1", "l_ankle_2", "r_ankle_1", "r_ankle_2")
 HAND_BODIES = {"l": ("l_forearm", "l_wrist_1", "l_hand"), "r": ("r_forearm", "r_wrist_1", "r_hand")}
 HANDS_KNEES_SUPPORTS = 4  # two hands and two knees
+# The pelvis, trunk and head: any of them on the ground means the robot sits or lies, whatever its legs do.
+SEAT_BODIES = ("root_link", "l_hip_1", "l_hip_2", "r_hip_1", "r_hip_2", "torso_1", "torso_2", "chest", "neck_1",
+               "neck_2", "head")  # fmt: skip
 
 # Where the skill's passing score sits (used on the edges out of the skill and to mark it `passed` in results).
 # Each is above the skill's value in every canonical pose that precedes it (tests/rewards/test_pose_semantics.py;
@@ -219,6 +222,7 @@ class Posture:
     hands_knees_contacts: np.ndarray  # how many of {left hand, right hand, left knee, right knee} touch (0..4)
     foot_contact: np.ndarray  # bool, either foot touches
     non_foot_contacts: np.ndarray  # how many bodies other than the feet touch
+    seat_contact: np.ndarray  # bool, any of `SEAT_BODIES` touches (sitting or lying)
 
     @property
     def num_robots(self) -> int:
@@ -288,6 +292,7 @@ def posture(state: RobotState, body: BodyGeometry | None = None) -> Posture:
         hands_knees_contacts=supports.astype(np.float64),
         foot_contact=state.body_contact[:, _FOOT_MASK].any(axis=1),
         non_foot_contacts=state.body_contact[:, ~_FOOT_MASK].sum(axis=1).astype(np.float64),
+        seat_contact=_any_contact(state, SEAT_BODIES),
     )
 
 
@@ -316,8 +321,12 @@ def _upright(p: Posture) -> np.ndarray:
 
 
 def _feet_only(p: Posture, body: BodyGeometry) -> np.ndarray:
-    """Only the feet touch: 1 on the feet alone, 0.1 on hands and knees with the feet up (`feet_only_margin`)."""
-    wrong = p.non_foot_contacts + np.where(p.foot_contact, 0.0, 1.0)
+    """Only the feet touch: 1 on the feet alone, 0.1 on hands and knees with the feet up (`feet_only_margin`).
+
+    A seat contact costs the whole margin: one contact otherwise costs only 5% (V3), so sitting with the knees up
+    and the feet down would pass crouch (0.92 on V3, tests/rewards)."""
+    seated = np.where(p.seat_contact, body.feet_only_margin, 0.0)
+    wrong = p.non_foot_contacts + np.where(p.foot_contact, 0.0, 1.0) + seated
     return tolerance(wrong, (0.0, 0.0), margin=body.feet_only_margin)
 
 

@@ -18,10 +18,12 @@ from scipy.spatial.transform import Rotation
 from repro.envs.joints import JOINT_NAMES
 from repro.envs.simulation import Simulation, SimulationConfig
 from repro.envs.state import BODY_NAMES, RobotState, conjugate, multiply
+from repro.rewards.skills import FOOT_BODIES, SEAT_BODIES
 
 PENETRATION = 0.001  # m; a placed pose sinks this far into the ground so its supports register contact
 SETTLE_STEPS = 60  # control steps (1 s) a lying pose rests with zero torque
 MOVING_SPEED_FACTOR = 1.5  # canonical moving poses go 1.5x the skill's target speed
+SIT_KNEES_UP_HIP_PITCH = 1.9  # rad; thighs forward and up (within both models' limits)
 
 # Joint angles (rad) of the poses whose knees or ankles differ between the models. V2_7's knee bends to 2.16 rad;
 # V3's to 1.22 (URDF limits), so V3 cannot squat deep or put its shins flat under vertical thighs: its crouch is a
@@ -168,6 +170,29 @@ class Poser:
     def sitting(self) -> Pose:
         """On the thighs with straight legs stretched forward, torso upright, arms forward."""
         return self.place("sitting", FACING_X, self.angles(hip_pitch=np.pi / 2, shoulder_pitch=-1.5))
+
+    def sitting_knees_up(self) -> Pose:
+        """On the seat with the knees up and the feet down: thighs forward, knees at their limit (V3: 1.22 rad), the
+        torso reclined until the pelvis and the feet touch the ground together. Only the seat tells it from a squat."""
+        knee = max(self.sim.lower[self.joint["l_knee"]], -2.0)
+        ankle = self.joint["l_ankle_pitch"]
+        hip_pitch = SIT_KNEES_UP_HIP_PITCH
+        q = self.angles(hip_pitch=hip_pitch, knee=knee, shoulder_pitch=-1.0,
+                        ankle_pitch=np.clip(hip_pitch + knee, self.sim.lower[ankle], self.sim.upper[ankle]))  # fmt: skip
+
+        def frame(recline):
+            return _compose(_quat((0, -recline, 0)), FACING_X)
+
+        def gap(recline):
+            self.sim.set_pose([0, 0, 1.0], self.base_orientation(frame(recline)), q)
+            c = self.clearance()
+            return min(c[b] for b in SEAT_BODIES) - min(c[b] for b in FOOT_BODIES)
+
+        low, high = 0.0, 1.4  # rad; upright the feet are lowest, reclined this far the seat is
+        for _ in range(25):
+            middle = (low + high) / 2
+            low, high = (middle, high) if gap(middle) > 0 else (low, middle)
+        return self.place("sitting_knees_up", frame(high), q)
 
     def kneeling_upright(self) -> Pose:
         """On the knees, thighs and torso vertical, shins behind (flat on V2_7)."""

@@ -125,6 +125,7 @@ def test_high_in_own_pose_lower_before(skill, rewards):
 # Poses that share some features with a skill but are not it: none may pass that skill.
 LOOK_ALIKES = {
     "sitting": ("crouch", "kneel", "stand"),  # upright torso, thighs forward and together, but no squat
+    "sitting_knees_up": ("crouch", "kneel", "stand"),  # a squat's legs and feet, but on the seat
     "kneeling_upright": ("kneel", "crouch", "stand"),  # on the knees, but no hands down and no feet under
     "on_the_side": ("roll_over",),  # half way through rolling over
 }
@@ -198,3 +199,4 @@ def test_canonical_poses_get_their_own_names(poses, poser):
     assert named == expected
     for look_alike in ("sitting", "kneeling_upright", "on_the_side"):
         assert pose_names(getattr(poser, look_alike)().state) == [look_alike]
+    assert pose_names(poser.sitting_knees_up().state) == ["sitting"]

@@ -95,6 +95,7 @@ HANDS_KNEES = Posture.of(
     hands_knees_contacts=4,
     foot_contact=False,
     non_foot_contacts=4,
+    seat_contact=False,
 )
 CROUCH = Posture.of(
     facing_up=0.0,
@@ -108,6 +109,7 @@ CROUCH = Posture.of(
     hands_knees_contacts=0,
     foot_contact=True,
     non_foot_contacts=0,
+    seat_contact=False,
 )
 STANDING = replace(
     CROUCH, pelvis_height=np.array([G.stand_pelvis_height]), thigh_forward=np.array([0.0]), shin_up=np.array([1.0])
@@ -154,6 +156,7 @@ SKILL_TABLE = [
     ("crouch", CROUCH, {"knee_separation": G.knees_close_max + G.hip_width}, V**0.2),
     ("crouch", CROUCH, {"non_foot_contacts": 4, "foot_contact": False}, V**0.2),  # on hands and knees
     ("crouch", CROUCH, {"non_foot_contacts": 0, "foot_contact": False}, V ** (0.2**2 / 5)),  # airborne
+    ("crouch", CROUCH, {"seat_contact": True}, V**0.2),  # on the seat: the whole margin
     ("stand", STANDING, {}, 1.0),
     ("stand", STANDING, {"pelvis_height": STAND_LOW}, 1.0),
     ("stand", STANDING, {"pelvis_height": 1.0}, 1.0),
@@ -161,6 +164,7 @@ SKILL_TABLE = [
     ("stand", STANDING, {"spine_up": 0.0}, V ** (1 / 3)),
     ("stand", STANDING, {"non_foot_contacts": 5}, V ** (1 / 3)),
     ("stand", STANDING, {"non_foot_contacts": 1}, V ** (0.2**2 / 3)),
+    ("stand", STANDING, {"seat_contact": True}, V ** (1 / 3)),
     ("walk", STANDING, {}, V),  # standing still
     ("walk", STANDING, {"forward_speed": S.WALK_SPEED}, 1.0),
     ("walk", STANDING, {"forward_speed": S.WALK_SPEED / 2}, V**0.25),
@@ -189,6 +193,7 @@ def random_postures(n: int, seed: int = 0) -> Posture:
         hands_knees_contacts=rng.integers(0, 5, n).astype(float),
         foot_contact=rng.random(n) < 0.5,
         non_foot_contacts=rng.integers(0, 20, n).astype(float),
+        seat_contact=rng.random(n) < 0.5,
     )
 
 
