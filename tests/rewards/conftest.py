@@ -176,9 +176,8 @@ class Poser:
         torso reclined until the pelvis and the feet touch the ground together. Only the seat tells it from a squat."""
         knee = max(self.sim.lower[self.joint["l_knee"]], -2.0)
         ankle = self.joint["l_ankle_pitch"]
-        hip_pitch = SIT_KNEES_UP_HIP_PITCH
-        q = self.angles(hip_pitch=hip_pitch, knee=knee, shoulder_pitch=-1.0,
-                        ankle_pitch=np.clip(hip_pitch + knee, self.sim.lower[ankle], self.sim.upper[ankle]))  # fmt: skip
+        feet_flat = np.clip(SIT_KNEES_UP_HIP_PITCH + knee, self.sim.lower[ankle], self.sim.upper[ankle])
+        q = self.angles(hip_pitch=SIT_KNEES_UP_HIP_PITCH, knee=knee, ankle_pitch=feet_flat, shoulder_pitch=-1.0)
 
         def frame(recline):
             return _compose(_quat((0, -recline, 0)), FACING_X)
