@@ -20,9 +20,8 @@ from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
 # The CSVs every experiment writes at smoke, seed 0: a refactor must leave them byte for byte the same. Regenerate
-# only for a change meant to change results. They depend on the CPU kernels torch picks (same packages, AVX2 against
-# AVX-512: other float rounding from the first forward pass, and the physics amplifies it), so there is one set per
-# capability: AVX512 from commit a9493c2 (before the run-plan refactor of issue 11), AVX2 from commit 18081cd.
+# only for a change meant to change results (last: the seat rule of crouch and stand). They depend on the CPU kernels
+# torch, MKL and numpy pick; tests/conftest.py pins them to AVX2, so one set serves every machine with AVX2 or newer.
 GOLDEN = Path(__file__).resolve().parent / "golden" / torch.backends.cpu.get_cpu_capability()
 
 
@@ -59,6 +58,14 @@ def check_golden(results, name):
     for expected in golden:
         written = results / name / "smoke-seed0" / expected.name
         assert written.read_bytes() == expected.read_bytes(), f"{written} differs from {expected}"
+
+
+def test_cpu_kernels_are_pinned_for_the_golden_csvs():
+    """torch runs its AVX2 kernels (or none) even on an AVX-512 CPU, and numpy dispatches to no AVX-512 target."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    assert torch.backends.cpu.get_cpu_capability() in ("AVX2", "DEFAULT")
+    assert not any(__cpu_features__[target] for target in ("X86_V4", "AVX512_ICL", "AVX512_SPR"))
 
 
 @pytest.mark.parametrize("name", [e.name for e in EXPERIMENTS.training])

@@ -1,0 +1,21 @@
+"""Pins the CPU kernels of torch, MKL, oneDNN and numpy to AVX2 for the whole suite, before either is imported.
+
+Each library picks its kernels by the CPU (AVX2 or AVX-512), and their float rounding differs; training amplifies the
+difference, so the smoke runs' golden CSVs (tests/experiments/golden) would need one set per CPU. Pinned, every
+x86-64 machine with AVX2 runs the same kernels and one set serves them all. Users' runs are not pinned.
+"""
+
+import os
+import sys
+
+KERNEL_PINS = {
+    "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels
+    "MKL_CBWR": "AVX2",  # MKL's conditional numerical reproducibility: the AVX2 code path on any newer CPU
+    "DNNL_MAX_CPU_ISA": "AVX2",  # oneDNN (torch's mkldnn)
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's AVX-512 dispatch targets
+}
+
+_too_late = sorted({"numpy", "torch"} & set(sys.modules))
+if _too_late:
+    raise RuntimeError(f"{', '.join(_too_late)} imported before tests/conftest.py could pin the CPU kernels")
+os.environ.update(KERNEL_PINS)
