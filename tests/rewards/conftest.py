@@ -172,8 +172,9 @@ class Poser:
         return self.place("sitting", FACING_X, self.angles(hip_pitch=np.pi / 2, shoulder_pitch=-1.5))
 
     def sitting_knees_up(self) -> Pose:
-        """On the seat with the knees up and the feet down: thighs forward, knees at their limit (V3: 1.22 rad), the
-        torso reclined until the pelvis and the feet touch the ground together. Only the seat tells it from a squat."""
+        """On the seat with the knees up and the feet down: thighs forward and up, knees bent 2.0 rad (V3: its 1.22 rad
+        limit), the torso reclined until the seat and the feet touch the ground together. Only the seat contact tells it
+        from a squat."""
         knee = max(self.sim.lower[self.joint["l_knee"]], -2.0)
         ankle = self.joint["l_ankle_pitch"]
         feet_flat = np.clip(SIT_KNEES_UP_HIP_PITCH + knee, self.sim.lower[ankle], self.sim.upper[ankle])
