@@ -114,6 +114,19 @@ def _missing(results: Results, *experiments: str) -> Finding | None:
     return None
 
 
+def _unless_unfinished(experiment: str, check: Callable[[Results], Finding]) -> Callable[[Results], Finding]:
+    """An ablation's verdict stays open while any of its runs is unfinished, unless the runs so far contradict it:
+    a skill passed is passed, but "never" and "most fail" need the whole run."""
+
+    def settled(results: Results) -> Finding:
+        found = check(results)
+        if found.verdict in (CONTRADICTED, OPEN) or _finished(results, experiment):
+            return found
+        return Finding(found.ours, OPEN, f"so far {found.verdict}: {found.why}; {_episodes_of(results, experiment)}")
+
+    return settled
+
+
 def acquisition(skill: str) -> Claim:
     label = SKILL_LABELS[skill]
 
@@ -160,7 +173,7 @@ def never_stands(experiment: str, paper: str, pose: str) -> Claim:
             return Finding(ours, NOT_AT_SCALE, "full does not stand either, so the contrast is not shown" + note)
         return Finding(ours, REPRODUCED, "it never stands while full does" + note)
 
-    return Claim(experiment, paper, check)
+    return Claim(experiment, paper, _unless_unfinished(experiment, check))
 
 
 def stuck_prone(results: Results) -> Finding:
@@ -202,7 +215,7 @@ def below_full(experiment: str, skills: tuple[str, ...], paper: str) -> Claim:
             return Finding(ours, REPRODUCED, f"most fail, at least {CLEARLY_BELOW:.0%} more than full's")
         return Finding(ours, NOT_AT_SCALE, f"full's robots do not pass at least {CLEARLY_BELOW:.0%} more often")
 
-    return Claim(experiment, paper, check)
+    return Claim(experiment, paper, _unless_unfinished(experiment, check))
 
 
 def no_cpg_ceiling(results: Results) -> Finding:
@@ -256,11 +269,12 @@ CLAIMS: tuple[Claim, ...] = (
     never_stands("sum", "summed rewards are exploited: \"learning to sit and swing its legs to slide forward\"",
                  "sliding seated pose"),
     never_stands("linear", "a linear chain: \"the robot only learned a gorilla-like motion\"", "gorilla-like motion"),
-    Claim("tree", "a tree: \"the robot remained stuck at the prone pose\"", stuck_prone),
+    Claim("tree", "a tree: \"the robot remained stuck at the prone pose\"", _unless_unfinished("tree", stuck_prone)),
     below_full("no-ego", ("roll_over", "kneel"),
                "world frame: \"most agents had difficulty rolling over and subsequently transitioned into a "
                "kneeling position\""),
-    Claim("no-cpg", "without CPG: no \"motor skills beyond kneeling and crouching\"", no_cpg_ceiling),
+    Claim("no-cpg", "without CPG: no \"motor skills beyond kneeling and crouching\"",
+          _unless_unfinished("no-cpg", no_cpg_ceiling)),
     below_full("no-clamp", ("roll_over",), "without clamping \"most learning agents were unable to complete the "
                "task of rolling over\""),
     deployment_keeps("deploy-no-cpg", {"walk": None}, "CPG removed at deployment: \"disorientation and "

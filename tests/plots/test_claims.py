@@ -125,3 +125,14 @@ def test_the_table_has_one_row_per_claim(tmp_path):
     rows = [line for line in text.splitlines() if line.startswith("| ") and "---" not in line][1:]
     assert len(rows) == len(claims.CLAIMS) == len(SKILL_ORDER) + 9
     assert text.count("**open**") + text.count("**not reproduced at this scale**") == len(rows)
+
+
+def test_an_ablation_is_open_until_its_runs_finish_unless_they_contradict_the_claim(tmp_path):
+    write_run(tmp_path, "full", 0, {"roll_over": 4})
+    write_run(tmp_path, "sum", 0, {"roll_over": 4}, status="interrupted")
+    write_run(tmp_path, "single", 0, {"stand": 3}, status="running")
+    summed = finding(tmp_path, "sum")
+    assert summed.verdict == claims.OPEN  # finished, it would be "not reproduced at this scale"
+    assert summed.why.startswith(f"so far {claims.NOT_AT_SCALE}")
+    assert "seed 0: 3 of 3 episodes, interrupted" in summed.why
+    assert finding(tmp_path, "single").verdict == claims.CONTRADICTED  # a stand already passed stays passed
