@@ -151,6 +151,7 @@ PASSING_SCORES: dict[str, float] = {
 
 _BODY = {name: i for i, name in enumerate(BODY_NAMES)}
 _FOOT_MASK = np.isin(np.array(BODY_NAMES), FOOT_BODIES)
+_SEAT_MASK = np.isin(np.array(BODY_NAMES), SEAT_BODIES)
 
 
 _SIGMOIDS = ("gaussian", "long_tail", "linear")
@@ -292,7 +293,7 @@ def posture(state: RobotState, body: BodyGeometry | None = None) -> Posture:
         hands_knees_contacts=supports.astype(np.float64),
         foot_contact=state.body_contact[:, _FOOT_MASK].any(axis=1),
         non_foot_contacts=state.body_contact[:, ~_FOOT_MASK].sum(axis=1).astype(np.float64),
-        seat_contact=_any_contact(state, SEAT_BODIES),
+        seat_contact=state.body_contact[:, _SEAT_MASK].any(axis=1),
     )
 
 

@@ -57,6 +57,14 @@ def _frame(left, up, front) -> tuple:
     return tuple(Rotation.from_matrix(np.column_stack([left, up, front])).as_quat())
 
 
+def _crossing(f, low: float, high: float, iterations: int = 25) -> float:
+    """Where `f` goes from negative (at `low`) to positive (at `high`), by bisection."""
+    for _ in range(iterations):
+        middle = (low + high) / 2
+        low, high = (middle, high) if f(middle) < 0 else (low, middle)
+    return (low + high) / 2
+
+
 X, Y, Z = np.eye(3)
 FACING_X = _frame(Y, Z, X)  # standing, facing world +x, the robot's left on world +y
 SUPINE_FRAME = _frame(Y, -X, Z)  # on the back, head toward -x
@@ -154,11 +162,7 @@ class Poser:
             c = self.clearance(("l_hand", "r_hand", "l_lower_leg", "r_lower_leg"))
             return min(c["l_hand"], c["r_hand"]) - min(c["l_lower_leg"], c["r_lower_leg"])
 
-        low, high = 0.0, 1.0  # rad; the hands are lower at 0 and higher at 1
-        for _ in range(25):
-            middle = (low + high) / 2
-            low, high = (middle, high) if gap(middle) < 0 else (low, middle)
-        frame, q = frame_and_angles((low + high) / 2)
+        frame, q = frame_and_angles(_crossing(gap, 0.0, 1.0))  # rad; the hands are lower at 0 and higher at 1
         return self.place("crawling" if np.any(base_velocity) else "hands_and_knees", frame, q, base_velocity)
 
     def standing(self, base_velocity=(0.0, 0.0, 0.0)) -> Pose:
@@ -188,11 +192,8 @@ class Poser:
             c = self.clearance()
             return min(c[b] for b in SEAT_BODIES) - min(c[b] for b in FOOT_BODIES)
 
-        low, high = 0.0, 1.4  # rad; upright the feet are lowest, reclined this far the seat is
-        for _ in range(25):
-            middle = (low + high) / 2
-            low, high = (middle, high) if gap(middle) > 0 else (low, middle)
-        return self.place("sitting_knees_up", frame(high), q)
+        # rad; upright the feet are lowest, reclined 1.4 rad the seat is
+        return self.place("sitting_knees_up", frame(_crossing(lambda r: -gap(r), 0.0, 1.4)), q)
 
     def kneeling_upright(self) -> Pose:
         """On the knees, thighs and torso vertical, shins behind (flat on V2_7)."""
