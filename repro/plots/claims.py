@@ -115,14 +115,16 @@ def _missing(results: Results, *experiments: str) -> Finding | None:
 
 
 def _unless_unfinished(experiment: str, check: Callable[[Results], Finding]) -> Callable[[Results], Finding]:
-    """An ablation's verdict stays open while any of its runs is unfinished, unless the runs so far contradict it:
-    a skill passed is passed, but "never" and "most fail" need the whole run."""
+    """An ablation's verdict stays open while its runs or full's (the contrast) are unfinished, unless the runs so far
+    contradict it: a skill passed is passed, but "never" and "most fail" need the whole runs."""
 
     def settled(results: Results) -> Finding:
         found = check(results)
-        if found.verdict in (CONTRADICTED, OPEN) or _finished(results, experiment):
+        unfinished = [e for e in (experiment, REFERENCE_EXPERIMENT) if not _finished(results, e)]
+        if found.verdict in (CONTRADICTED, OPEN) or not unfinished:
             return found
-        return Finding(found.ours, OPEN, f"so far {found.verdict}: {found.why}; {_episodes_of(results, experiment)}")
+        runs = "; ".join(f"{e}: {_episodes_of(results, e)}" for e in unfinished)
+        return Finding(found.ours, OPEN, f"so far {found.verdict}: {found.why}; {runs}")
 
     return settled
 

@@ -136,3 +136,10 @@ def test_an_ablation_is_open_until_its_runs_finish_unless_they_contradict_the_cl
     assert summed.why.startswith(f"so far {claims.NOT_AT_SCALE}")
     assert "seed 0: 3 of 3 episodes, interrupted" in summed.why
     assert finding(tmp_path, "single").verdict == claims.CONTRADICTED  # a stand already passed stays passed
+
+
+def test_an_ablation_is_open_while_full_the_contrast_is_unfinished(tmp_path):
+    write_run(tmp_path, "full", 0, {"roll_over": 4}, status="running")
+    write_run(tmp_path, "tree", 0, {"roll_over": 4})
+    tree = finding(tmp_path, "tree")  # full does not kneel yet: "stuck at prone" has no contrast so far
+    assert tree.verdict == claims.OPEN and "full: seed 0: 3 of 3 episodes, running" in tree.why
