@@ -68,6 +68,17 @@ def test_cpu_kernels_are_pinned_for_the_golden_csvs():
     assert not any(__cpu_features__[target] for target in ("X86_V4", "AVX512_ICL", "AVX512_SPR"))
 
 
+def test_the_kernel_variables_are_honoured_below_this_cpu():
+    """The pins work on any CPU only if these torch and numpy versions read the variables: pinned one level lower
+    than AVX2, a fresh process runs torch's default kernels and numpy's AVX2 target off."""
+    code = ("import torch; from numpy._core._multiarray_umath import __cpu_features__ as f; "
+            "print(torch.backends.cpu.get_cpu_capability(), f['X86_V3'])")  # fmt: skip
+    env = {**os.environ, "ATEN_CPU_CAPABILITY": "default",
+           "NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"}  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["DEFAULT", "False"], out.stderr
+
+
 @pytest.mark.parametrize("name", [e.name for e in EXPERIMENTS.training])
 def test_every_training_experiment_trains_at_smoke(results, name):
     """Each training experiment runs real rl_games epochs and writes results that validate against the schema."""
