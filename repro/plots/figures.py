@@ -34,6 +34,7 @@ from repro.plots import (
     stats,
 )
 from repro.plots.claims import claims_markdown
+from repro.plots.episodes import write_episode_tables
 from repro.plots.forks import write_forks
 from repro.results import SKILL_ORDER, Results, ResultsError, RunKey, load_results
 
@@ -690,6 +691,7 @@ def main(
             index=False)}, key=lambda k: (_experiment_order(pd.Series([k.experiment]))[0], k.seed)):  # fmt: skip
         save(diagnostics_figure(results, key.experiment, key.seed),
              DIAGNOSTICS_FILE.format(experiment=key.experiment, seed=key.seed))  # fmt: skip
+    written += write_episode_tables(results, out, [*TRAINING_EXPERIMENTS, *own])
     written += write_forks(everything, out, chosen, DPI)  # forks are at other presets than their parent's
     if results.legacy_runs:
         stale = ", ".join(sorted(k.folder() for k in results.legacy_runs))

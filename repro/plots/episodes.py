@@ -1,0 +1,72 @@
+"""One table per training run (`episodes_<experiment>_seed<S>.md`): each episode's median best raw reward per skill
+and the robots passing, with the untrained floor as the last row; the per-run tables the README quotes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from repro.plots import SKILL_LABELS, floor_experiment, stats
+from repro.results import SKILL_ORDER, Results, RunKey
+
+EPISODE_TABLE_FILE = "episodes_{experiment}_seed{seed}.md"
+
+
+def _cell(median: float, passing: float, always: bool = False) -> str:
+    """`0.42`, or `0.42 (9%)` when some robot passed (or `always`, for the floor)."""
+    return f"{median:.2f} ({passing:.0%})" if passing > 0 or always else f"{median:.2f}"
+
+
+def _floor_row(results: Results, key: RunKey) -> str | None:
+    name = floor_experiment(key.experiment)
+    floor = results.select(experiment=name, preset=key.preset) if name else None
+    if floor is None or floor.episodes.empty:
+        return None
+    medians, passing = stats.floor_levels(floor.episodes, "max_reward"), stats.floor_levels(floor.episodes, "passed")
+    seeds = ", ".join(str(s) for s in sorted({k.seed for k in floor.runs}))
+    label = f"{name} ({'seed' if ',' not in seeds else 'seeds'} {seeds})"
+    cells = [_cell(medians[s], passing[s], always=True) if s in medians.index else "-" for s in SKILL_ORDER]
+    return f"| {label} | " + " | ".join(cells) + " |"
+
+
+def episode_table_markdown(results: Results, key: RunKey) -> str:
+    """The run's table: one row per complete episode (counted from 1), one column per skill, then the floor."""
+    summary = stats.episode_summary(results.select(experiment=key.experiment, preset=key.preset,
+                                                   seed=key.seed).episodes)  # fmt: skip
+    by_episode = summary.set_index(["episode", "skill"])
+    lines = ["| episode | " + " | ".join(SKILL_LABELS[s] for s in SKILL_ORDER) + " |",
+             "|---:|" + "---:|" * len(SKILL_ORDER)]  # fmt: skip
+    for episode in sorted(summary["episode"].unique()):
+        cells = []
+        for skill in SKILL_ORDER:
+            row = by_episode.loc[(episode, skill)] if (episode, skill) in by_episode.index else None
+            cells.append("-" if row is None else _cell(row["median"], row["passing"]))
+        lines.append(f"| {int(episode) + 1} | " + " | ".join(cells) + " |")
+    floor = _floor_row(results, key)
+    if floor:
+        lines.append(floor)
+    scale = stats.scale_label({key: results.runs[key]})
+    return "\n".join([
+        f"# `{key.experiment}` seed {key.seed}: the median robot's best raw reward per episode",
+        "",
+        f"{scale}. Episodes counted from 1. In brackets, the robots passing the skill's passing score (the run's own "
+        "reward structure), shown where any robot passes; the last row is the untrained floor at the same preset "
+        "(robots, episodes and seeds pooled).",
+        "",
+        *lines,
+        "",
+    ])  # fmt: skip
+
+
+def write_episode_tables(results: Results, out_dir: Path, experiments: list[str]) -> list[Path]:
+    """The table of every run of `experiments` in `results` that has a complete episode; returns the files."""
+    have = set(map(tuple, results.episodes[["experiment", "preset", "seed"]].drop_duplicates().to_numpy()))
+    keys = [k for k in results.runs if k.experiment in experiments and (k.experiment, k.preset, k.seed) in have]
+    written = []
+    for key in sorted(keys, key=lambda k: (experiments.index(k.experiment), k.seed)):
+        path = out_dir / EPISODE_TABLE_FILE.format(experiment=key.experiment, seed=key.seed)
+        path.write_text(episode_table_markdown(results, key), encoding="utf-8")
+        written.append(path)
+    return written
+
+
+__all__ = ["EPISODE_TABLE_FILE", "episode_table_markdown", "write_episode_tables"]
