@@ -81,7 +81,7 @@ class Played:
     """One robot's episode: the seed, the skills it passed (in order) and the step of each first pass, its best
     reward per skill, (when rendered) the filmstrip moments and the GIF frames, and (when asked) each skill's terms
     at its best step, the steps spent in each named pose (`repro.rewards.poses`) in the episode's second half (after
-    the clamp ramp) and the last step's pose."""
+    the clamp ramp), the last step's pose and the steps at which it stood still long enough to be restarted."""
 
     seed: int
     passes: dict[str, int]
@@ -91,6 +91,7 @@ class Played:
     terms: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     poses: dict[str, int] = dataclasses.field(default_factory=dict)
     final_pose: str | None = None
+    restarts: list[int] = dataclasses.field(default_factory=list)
 
     @property
     def score(self) -> tuple[int, float]:
@@ -99,7 +100,11 @@ class Played:
 
 
 def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, terms: bool = False) -> Played:
-    """Play one episode of one robot from the start pose of `seed`; frames only if `render`, skill terms if `terms`."""
+    """Play one episode of one robot from the start pose of `seed`; frames only if `render`, skill terms if `terms`.
+
+    A robot that stagnates is reset in place and plays on to the episode's end, as training's vector env does, so
+    its best rewards are over the same window as episodes.csv's.
+    """
     from repro.envs.icub_env import ICubDevelopEnv
     from repro.rewards.poses import pose_names
     from repro.rewards.skills import skill_terms
@@ -138,8 +143,13 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, t
             played.moments += [(skill, step, frame) for skill in newly]
             if step in quarters:  # the motion between passes, and all there is when nothing passes
                 played.moments.append((quarters[step], step, frame))
-        if terminated or truncated:
+        if truncated:
             break
+        if terminated:  # stagnant (or blown up): a fresh start pose from the robot's own generator, as in training
+            played.restarts.append(step)
+            obs, _ = env.reset()
+            if render:
+                played.moments.append(("restarted after standing still", step, env.render()))
     env.close()
     return played
 
@@ -224,7 +234,8 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
     default); at each robot's best step for a skill, that skill's terms (`repro.rewards.skills.SKILL_TERMS_OF`) are
     read. The table gives, per skill, the median best reward, how many robots pass, and the median of each term
     there: the lowest term is what keeps the skill from passing. A second table says where the robots are: the
-    share of robot-steps in each named pose in the episode's second half, and how many robots end in each.
+    share of robot-steps in each named pose in the episode's second half, and how many robots end in each. A last
+    line counts the restarts of robots that stood still (reset in place, as in training).
     """
     from repro.rewards.poses import POSE_NAMES
 
@@ -234,7 +245,9 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
     for s in range(seed, seed + robots):
         played.append(_play(player, plan, s, steps, stochastic, render=False, terms=True))
         if log:
-            log(f"robot {len(played)}/{robots} (seed {s}): passed {', '.join(played[-1].passes) or 'nothing'}")
+            passed = ", ".join(played[-1].passes) or "nothing"
+            restarted = f", restarted {len(played[-1].restarts)} times" if played[-1].restarts else ""
+            log(f"robot {len(played)}/{robots} (seed {s}): passed {passed}{restarted}")
     lines = ["| skill | median best | robots passing | terms at each robot's best step (median; lowest first) |",
              "|---|---|---|---|"]  # fmt: skip
     for skill, score in plan.passing_scores.items():
@@ -251,6 +264,10 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
         ending = sum(p.final_pose == pose for p in played)
         if share or ending:
             lines.append(f"| {pose.replace('_', ' ')} | {share:.0%} | {ending}/{robots} |")
+    if plan.env.stagnation_steps is not None:
+        restarted, restarts = sum(bool(p.restarts) for p in played), sum(len(p.restarts) for p in played)
+        lines += ["", f"Restarted after standing still for {plan.env.stagnation_steps} steps (reset in place, as in "
+                      f"training): {restarted}/{robots} robots, {restarts} restarts in all."]  # fmt: skip
     actions = "sampled actions" if stochastic else "mean actions"
     title = f"{experiment.name}, checkpoint {checkpoint}, {robots} robots (seeds {seed}-{seed + robots - 1})"
     return "\n".join([f"{title}, {actions}, {steps} steps:", "", *lines, ""])

@@ -74,3 +74,20 @@ def test_inspect_reads_each_skills_terms_at_its_best_step(trained):
     poses = [line for line in pose_table.splitlines() if "---" not in line][1:]
     assert {row.split(" | ")[0][2:] for row in poses} <= {p.replace("_", " ") for p in POSE_NAMES}
     assert sum(int(row.split(" | ")[2].split("/")[0]) for row in poses) == 2  # every robot ends in one pose
+
+
+def test_a_robot_that_stands_still_is_restarted_and_plays_to_the_end_as_in_training(trained):
+    """Training's vector env resets a stagnant robot in place and keeps it in the episode window; a played robot
+    does the same, so inspect and render see the window episodes.csv's maxima are over (here: still at every step)."""
+    from types import SimpleNamespace
+
+    from repro.experiments.evaluation import load_policy
+    from repro.experiments.rendering import _play
+
+    plan, checkpoint = trained
+    always_still = dataclasses.replace(plan.env, stagnation_steps=1, stagnation_min_fraction=0.0,
+                                       stagnation_speed=1e9, stagnation_joint_speed=1e9)  # fmt: skip
+    still_plan = SimpleNamespace(env=always_still, reward=plan.reward, passing_scores=plan.passing_scores)
+    played = _play(load_policy(plan, checkpoint), still_plan, 1, 12, stochastic=True, render=False, terms=True)
+    assert played.restarts == list(range(1, 13))
+    assert sum(played.poses.values()) == 12 - 12 // 2  # it played the whole second half, not one step
