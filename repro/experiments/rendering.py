@@ -148,7 +148,7 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, t
         if terminated:  # stagnant (or blown up): a fresh start pose from the robot's own generator, as in training
             played.restarts.append(step)
             obs, _ = env.reset()
-            if render:
+            if render and len(played.restarts) == 1:  # one frame: a robot may stall every few seconds
                 played.moments.append(("restarted after standing still", step, env.render()))
     env.close()
     return played
