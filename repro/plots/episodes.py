@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from repro.plots import SKILL_LABELS, floor_experiment, stats
+from repro.plots import SKILL_LABELS, stats
 from repro.results import SKILL_ORDER, Results, RunKey
 
 EPISODE_TABLE_FILE = "episodes_{experiment}_seed{seed}.md"
@@ -17,13 +17,12 @@ def _cell(median: float, passing: float, always: bool = False) -> str:
 
 
 def _floor_row(results: Results, key: RunKey) -> str | None:
-    name = floor_experiment(key.experiment)
-    floor = results.select(experiment=name, preset=key.preset) if name else None
-    if floor is None or floor.episodes.empty:
+    floor = stats.untrained_floor(results.select(preset=key.preset), key.experiment)
+    if floor is None or floor["max_reward"].empty:
         return None
-    medians, passing = stats.floor_levels(floor.episodes, "max_reward"), stats.floor_levels(floor.episodes, "passed")
-    seeds = ", ".join(str(s) for s in sorted({k.seed for k in floor.runs}))
-    label = f"{name} ({'seed' if ',' not in seeds else 'seeds'} {seeds})"
+    medians, passing = floor["max_reward"], floor["passed"]
+    seeds = sorted({k.seed for k in results.runs if k.experiment == medians.name and k.preset == key.preset})
+    label = f"{medians.name} ({'seed' if len(seeds) == 1 else 'seeds'} {', '.join(map(str, seeds))})"
     cells = [_cell(medians[s], passing[s], always=True) if s in medians.index else "-" for s in SKILL_ORDER]
     return f"| {label} | " + " | ".join(cells) + " |"
 
@@ -59,8 +58,8 @@ def episode_table_markdown(results: Results, key: RunKey) -> str:
 
 def write_episode_tables(results: Results, out_dir: Path, experiments: list[str]) -> list[Path]:
     """The table of every run of `experiments` in `results` that has a complete episode; returns the files."""
-    have = set(map(tuple, results.episodes[["experiment", "preset", "seed"]].drop_duplicates().to_numpy()))
-    keys = [k for k in results.runs if k.experiment in experiments and (k.experiment, k.preset, k.seed) in have]
+    found = results.episodes[["experiment", "preset", "seed"]].drop_duplicates().itertuples(index=False)
+    keys = [RunKey(k.experiment, k.preset, int(k.seed)) for k in found if k.experiment in experiments]
     written = []
     for key in sorted(keys, key=lambda k: (experiments.index(k.experiment), k.seed)):
         path = out_dir / EPISODE_TABLE_FILE.format(experiment=key.experiment, seed=key.seed)

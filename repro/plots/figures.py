@@ -87,7 +87,7 @@ def _no_data(ax: Axes, message: str) -> Axes:
 
 def _floor(ax: Axes, levels: pd.Series | None) -> None:
     """The untrained floor: one dashed horizontal line per skill (gid `floor:<skill>`) and one legend entry naming
-    the floor's experiment (the Series' name, as `untrained_floor` sets it; else `untrained`)."""
+    the floor's experiment (the Series' name, as `stats.untrained_floor` sets it; else `untrained`)."""
     if levels is None or levels.empty:
         return
     for skill, level in levels.items():
@@ -112,7 +112,7 @@ def plot_max_reward(data: pd.DataFrame, ax: Axes | None = None, episodes: tuple[
         data: `stats.episode_quartiles` rows of one experiment (raw or gated).
         ax: Axes to draw on (a new one when None).
         episodes: Inclusive (first, last) episode window; all episodes when None.
-        floor: The floor's level per skill (`untrained_floor`; its name, the floor's experiment, is in the
+        floor: The floor's level per skill (`stats.untrained_floor`; its name, the floor's experiment, is in the
             legend), drawn dashed; none when None.
         ylabel: The y-axis label (says raw or gated).
         empty: What the panel says without rows.
@@ -131,7 +131,7 @@ def plot_progression(data: pd.DataFrame, ax: Axes | None = None, epochs: tuple[i
         data: `stats.epoch_progression` rows (one episode of one run).
         ax: Axes to draw on (a new one when None).
         epochs: Inclusive (first, last) epoch window; all epochs when None.
-        floor: The floor's typical epoch median per skill (`untrained_floor`), drawn dashed; none when None.
+        floor: The floor's typical epoch median per skill (`stats.untrained_floor`), drawn dashed; none when None.
 
     Returns:
         The Axes.
@@ -145,7 +145,7 @@ def plot_pass_fraction(data: pd.DataFrame, ax: Axes | None = None, floor: pd.Ser
     Args:
         data: `stats.pass_fractions` rows of one experiment.
         ax: Axes to draw on (a new one when None).
-        floor: The floor's pass fraction per skill (`untrained_floor`); none when None.
+        floor: The floor's pass fraction per skill (`stats.untrained_floor`); none when None.
 
     Returns:
         The Axes.
@@ -259,28 +259,6 @@ def _legend(fig: Figure, ax: Axes) -> None:
         fig.legend(handles, labels, loc="outside lower center", ncol=len(handles), fontsize=9)
 
 
-def untrained_floor(results: Results, experiment: str) -> dict[str, pd.Series] | None:
-    """The levels of `experiment`'s floor (`repro.plots.floor_experiment`: `untrained`, or `untrained-no-clamp` for
-    `no-clamp`) at the presets `experiment` has runs at, or None (no such run, or `experiment` is a floor itself).
-
-    Returns:
-        Series by skill, named after the floor's experiment, for `max_reward`, `max_gated` and `passed` (episode
-        rows) and `median` (epoch rows).
-    """
-    presets = {k.preset for k in results.runs if k.experiment == experiment}
-    name = floor_experiment(experiment)
-    if name is None or not presets:
-        return None
-    floor = results.select(experiment=name)
-    episodes = floor.episodes.loc[floor.episodes["preset"].isin(presets)]
-    epochs = floor.epochs.loc[floor.epochs["preset"].isin(presets)]
-    if episodes.empty and epochs.empty:
-        return None
-    levels = {v: stats.floor_levels(episodes, v) for v in ("max_reward", "max_gated", "passed")}
-    levels["median"] = stats.floor_levels(epochs, "median")
-    return {v: series.rename(name) for v, series in levels.items()}
-
-
 def training_figure(results: Results, experiment: str) -> Figure:
     """The paper's four-panel training figure for one experiment (e.g. Fig. training_all for `full`), and two more.
 
@@ -304,7 +282,7 @@ def training_figure(results: Results, experiment: str) -> Figure:
     data = results.select(experiment=experiment)
     if data.episodes.empty and data.epochs.empty:
         raise ResultsError(f"{results.root}: no rows for experiment {experiment!r} yet")
-    floor = untrained_floor(results, experiment) or {}
+    floor = stats.untrained_floor(results, experiment) or {}
     quartiles = stats.episode_quartiles(data.episodes)
     gated = stats.episode_quartiles(data.episodes, "max_gated")
     chosen = stats.best_episode(data.episodes, data.epochs)

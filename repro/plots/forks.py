@@ -58,11 +58,9 @@ def _quartiles(results: Results, key: RunKey, first_episode: int = 0) -> pd.Data
 
 
 def _floor(results: Results, parent: RunKey) -> pd.Series:
-    name = floor_experiment(parent.experiment)
-    if name is None:
-        return pd.Series(dtype=float)
-    rows = results.select(experiment=name, preset=parent.preset).episodes
-    return stats.floor_levels(rows, "max_reward")
+    """The parent's floor at the parent's own preset (results hold the forks' presets too)."""
+    floor = stats.untrained_floor(results.select(preset=parent.preset), parent.experiment)
+    return floor["max_reward"] if floor else pd.Series(dtype=float)
 
 
 def fork_figure(results: Results, parent: RunKey) -> Figure:

@@ -1,7 +1,8 @@
 """Statistics the figures show, computed from results rows with pandas only (no drawing here).
 
 Every function takes frames with the columns of `repro.results.EPISODE_COLUMNS` / `EPOCH_COLUMNS`, already
-narrowed to what one figure shows (an experiment, a preset), and returns a small tidy frame.
+narrowed to what one figure shows (an experiment, a preset), and returns a small tidy frame; `untrained_floor`, which
+every figure and table with a floor shares, picks its floor's rows from `Results` itself.
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from repro.results import QUARTILES, SKILL_ORDER, RunKey
+from repro.plots import floor_experiment
+from repro.results import QUARTILES, SKILL_ORDER, Results, RunKey
 
 # A skill counts as acquired in an episode when at least this fraction of robots passed it (the median robot).
 MEDIAN_ROBOT_FRACTION = 0.5
@@ -195,6 +197,28 @@ def floor_levels(rows: pd.DataFrame, value: str) -> pd.Series:
     else:
         levels = rows.loc[rows[value].notna()].groupby("skill")[value].median()
     return levels.reindex([s for s in SKILL_ORDER if s in levels.index])
+
+
+def untrained_floor(results: Results, experiment: str) -> dict[str, pd.Series] | None:
+    """The levels of `experiment`'s floor (`repro.plots.floor_experiment`: `untrained`, or `untrained-no-clamp` for
+    `no-clamp`) at the presets `experiment` has runs at, or None (no such run, or `experiment` is a floor itself).
+
+    Returns:
+        Series by skill, named after the floor's experiment, for `max_reward`, `max_gated` and `passed` (episode
+        rows) and `median` (epoch rows).
+    """
+    presets = {k.preset for k in results.runs if k.experiment == experiment}
+    name = floor_experiment(experiment)
+    if name is None or not presets:
+        return None
+    floor = results.select(experiment=name)
+    episodes = floor.episodes.loc[floor.episodes["preset"].isin(presets)]
+    epochs = floor.epochs.loc[floor.epochs["preset"].isin(presets)]
+    if episodes.empty and epochs.empty:
+        return None
+    levels = {v: floor_levels(episodes, v) for v in ("max_reward", "max_gated", "passed")}
+    levels["median"] = floor_levels(epochs, "median")
+    return {v: series.rename(name) for v, series in levels.items()}
 
 
 def pass_fractions(episodes: pd.DataFrame) -> pd.DataFrame:

@@ -93,3 +93,24 @@ def fake_run(writer: RunWriter, rng: np.random.Generator, episodes: int, robots:
                 ]
             )  # fmt: skip
     writer.update_run(status="finished", wall_time=1.0, steps_per_second=float(step))
+
+
+def write_level_run(root, experiment: str, preset: str, episodes, reward, seed: int = 0, robots: int = 4,
+                    spread: float = 0.0, passing_robots: int = 0, forked_from=None) -> None:  # fmt: skip
+    """A run whose robot r reaches `reward(episode) + spread * r` in every skill; the first `passing_robots` pass
+    roll-over (at step 10), no other skill."""
+    writer = RunWriter(root, experiment, preset, seed)
+    meta = {"status": "running", "num_robots": robots, "episodes": len(episodes), "config": {}, "git_commit": None,
+            "versions": {}, "machine": "test", "wall_time": None, "steps_per_second": None}  # fmt: skip
+    if forked_from:
+        meta["forked_from"] = forked_from
+    writer.write_run(meta)
+    rows = []
+    for e in episodes:
+        for r in range(robots):
+            for skill in SKILL_ORDER:
+                passed = skill == "roll_over" and r < passing_robots
+                rows.append({"episode": e, "robot": r, "skill": skill, "max_reward": reward(e) + spread * r,
+                             "passed": passed, "global_step": 100 * (e + 1), "max_gated": 0.0,
+                             "first_pass_step": 10 if passed else None})  # fmt: skip
+    writer.append_episodes(rows)

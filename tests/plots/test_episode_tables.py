@@ -2,28 +2,16 @@
 
 from __future__ import annotations
 
+from results_fixture import write_level_run
+
 from repro.plots.episodes import episode_table_markdown
 from repro.plots.figures import main
-from repro.results import SKILL_ORDER, RunKey, RunWriter, load_results
-
-ROBOTS = 4
+from repro.results import SKILL_ORDER, RunKey, load_results
 
 
 def write_run(root, experiment, episodes, reward, passing_robots=0, seed=0):
-    """A run whose robots reach `reward(episode)` in every skill; the first `passing_robots` pass roll-over."""
-    writer = RunWriter(root, experiment, "cpu", seed)
-    writer.write_run({"status": "running", "num_robots": ROBOTS, "episodes": len(episodes), "config": {},
-                      "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
-                      "steps_per_second": None})  # fmt: skip
-    rows = []
-    for e in episodes:
-        for r in range(ROBOTS):
-            for s in SKILL_ORDER:
-                passed = s == "roll_over" and r < passing_robots
-                rows.append({"episode": e, "robot": r, "skill": s, "max_reward": reward(e) + 0.02 * r,
-                             "passed": passed, "global_step": 100 * (e + 1), "max_gated": 0.0,
-                             "first_pass_step": 10 if passed else None})  # fmt: skip
-    writer.append_episodes(rows)
+    """4 robots at `reward(episode)` + 0, 0.02, 0.04, 0.06 in every skill, at preset cpu."""
+    write_level_run(root, experiment, "cpu", episodes, reward, seed=seed, spread=0.02, passing_robots=passing_robots)
 
 
 def test_a_run_is_tabled_per_episode_counted_from_one_with_its_floor_last(tmp_path):

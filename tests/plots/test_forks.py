@@ -2,34 +2,22 @@
 
 from __future__ import annotations
 
+from results_fixture import write_level_run
+
 from repro.plots import forks
 from repro.plots.figures import main
-from repro.results import SKILL_ORDER, RunKey, RunWriter, load_results
-
-ROBOTS = 4
-
-
-def write_run(root, experiment, preset, episodes, reward, forked_from=None):
-    """A run whose robots all reach `reward(episode)` in every skill (passing none)."""
-    writer = RunWriter(root, experiment, preset, 0)
-    meta = {"status": "running", "num_robots": ROBOTS, "episodes": len(episodes), "config": {},
-            "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
-            "steps_per_second": None}  # fmt: skip
-    if forked_from:
-        meta["forked_from"] = forked_from
-    writer.write_run(meta)
-    writer.append_episodes([{"episode": e, "robot": r, "skill": s, "max_reward": reward(e), "passed": False,
-                             "global_step": 100 * (e + 1), "max_gated": 0.0, "first_pass_step": None}
-                            for e in episodes for r in range(ROBOTS) for s in SKILL_ORDER])  # fmt: skip
+from repro.results import RunKey, load_results
 
 
 def test_forks_are_found_labelled_and_tabled_from_where_they_left_the_parent(tmp_path):
-    write_run(tmp_path, "full", "cpu", range(4), lambda e: 0.4)
-    write_run(tmp_path, "untrained", "cpu", range(2), lambda e: 0.1)
+    write_level_run(tmp_path, "full", "cpu", range(4), lambda e: 0.4)
+    write_level_run(tmp_path, "untrained", "cpu", range(2), lambda e: 0.1)
     origin = {"run": "results/full/cpu-seed0", "episode": 2, "git_commit": None}
-    write_run(tmp_path, "full", "cpu-episodes4-kl_threshold0.016", range(4), lambda e: 0.4 if e < 2 else 0.8, origin)
-    write_run(tmp_path, "full-roll05", "cpu-episodes4", range(3), lambda e: 0.4 if e < 2 else 0.6, origin)
-    write_run(tmp_path, "full", "cpu-episodes2", range(2), lambda e: 0.5)  # not a fork: no forked_from
+    write_level_run(tmp_path, "full", "cpu-episodes4-kl_threshold0.016", range(4), lambda e: 0.4 if e < 2 else 0.8,
+                    forked_from=origin)
+    write_level_run(tmp_path, "full-roll05", "cpu-episodes4", range(3), lambda e: 0.4 if e < 2 else 0.6,
+                    forked_from=origin)
+    write_level_run(tmp_path, "full", "cpu-episodes2", range(2), lambda e: 0.5)  # not a fork: no forked_from
     results = load_results(tmp_path)
     parent = RunKey("full", "cpu", 0)
 
@@ -50,9 +38,10 @@ def test_forks_are_found_labelled_and_tabled_from_where_they_left_the_parent(tmp
 
 def test_figures_draw_the_forks_of_the_drawn_preset(tmp_path):
     results_dir, out = tmp_path / "results", tmp_path / "figures"
-    write_run(results_dir, "full", "cpu", range(3), lambda e: 0.4)
-    write_run(results_dir, "full", "cpu-episodes3-kl_threshold0.016", range(3), lambda e: 0.4 + 0.1 * e,
-              {"run": "results/full/cpu-seed0", "episode": 1, "git_commit": None})  # fmt: skip
+    write_level_run(results_dir, "full", "cpu", range(3), lambda e: 0.4)
+    origin = {"run": "results/full/cpu-seed0", "episode": 1, "git_commit": None}
+    write_level_run(results_dir, "full", "cpu-episodes3-kl_threshold0.016", range(3), lambda e: 0.4 + 0.1 * e,
+                    forked_from=origin)
     written = main(results_dir, out, preset="cpu", log=lambda message: None)
     assert out / "forks_full_seed0.png" in written and out / "forks_full_seed0.md" in written
     assert "| 2-3 | 0.50 0.60" in (out / "forks_full_seed0.md").read_text()
