@@ -8,7 +8,7 @@ EXP ?= full
 RESULTS ?= results
 FIGURES ?= figures
 
-.PHONY: install test run reproduce figures bench list lint clean
+.PHONY: install test golden run reproduce figures bench list lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,6 +22,11 @@ install: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# After a change meant to change results (a reward, a passing score, the physics): the smoke runs' CSVs that the
+# training tests compare byte for byte are rewritten from this machine's runs; commit them with the change.
+golden: $(STAMP)
+	$(BIN)/python -m pytest -q tests/experiments/test_training.py --regenerate-golden -k "trains_at_smoke or deployment"
 
 lint: $(STAMP)
 	$(BIN)/ruff check repro tests

@@ -19,3 +19,9 @@ _too_late = sorted({"numpy", "torch"} & set(sys.modules))
 if _too_late:
     raise RuntimeError(f"{', '.join(_too_late)} imported before tests/conftest.py could pin the CPU kernels")
 os.environ.update(KERNEL_PINS)
+
+
+def pytest_addoption(parser):
+    parser.addoption("--regenerate-golden", action="store_true",
+                     help="write the smoke runs' CSVs as tests/experiments/golden (`make golden`), for a change "
+                     "meant to change results")  # fmt: skip

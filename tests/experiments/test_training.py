@@ -20,8 +20,9 @@ from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
 # The CSVs every experiment writes at smoke, seed 0: a refactor must leave them byte for byte the same. Regenerate
-# only for a change meant to change results (last: the seat rule of crouch and stand). They depend on the CPU kernels
-# torch, MKL and numpy pick; tests/conftest.py pins them to AVX2, so one set serves every machine with AVX2 or newer.
+# them (`make golden`) only for a change meant to change results (last: the seat rule of crouch and stand). They
+# depend on the CPU kernels torch, MKL and numpy pick; tests/conftest.py pins them to AVX2, so one set serves every
+# machine with AVX2 or newer.
 GOLDEN = Path(__file__).resolve().parent / "golden" / torch.backends.cpu.get_cpu_capability()
 
 
@@ -37,7 +38,12 @@ def results(tmp_path_factory):
     return folder
 
 
-def check_run(results, name):
+@pytest.fixture
+def regenerate(request):
+    return request.config.getoption("--regenerate-golden")
+
+
+def check_run(results, name, regenerate=False):
     loaded = load_results(results, [name])  # validates every file against the schema
     run = loaded.runs[next(iter(loaded.runs))]
     assert run["status"] == "finished" and run["preset"] == "smoke"
@@ -48,16 +54,42 @@ def check_run(results, name):
     epochs_per_episode = SMOKE.episode_steps // SMOKE.horizon_length
     assert len(loaded.epochs) == expected_episodes * epochs_per_episode * 6
     assert episodes["max_reward"].between(0, 1).all()
-    check_golden(results, name)
+    if regenerate:
+        write_golden(results / name / "smoke-seed0", GOLDEN / name)
+    check_golden(results / name / "smoke-seed0", GOLDEN / name)
 
 
-def check_golden(results, name):
+def write_golden(run_dir, golden_dir):
+    """`make golden`: the run's CSVs become the committed ones (old files of the experiment removed)."""
+    golden_dir.mkdir(parents=True, exist_ok=True)
+    for old in golden_dir.glob("*.csv"):
+        old.unlink()
+    for csv in run_dir.glob("*.csv"):
+        (golden_dir / csv.name).write_bytes(csv.read_bytes())
+
+
+def check_golden(run_dir, golden_dir):
     """The run's CSVs are byte-identical to the committed ones of the same experiment, preset and seed."""
-    golden = sorted((GOLDEN / name).glob("*.csv"))
-    assert golden, f"no golden CSVs for {name} in {GOLDEN} (this CPU's torch kernels): copy this run's to make them"
+    golden = sorted(golden_dir.glob("*.csv"))
+    assert golden, f"no golden CSVs in {golden_dir} (this CPU's torch kernels): `make golden` writes them"
     for expected in golden:
-        written = results / name / "smoke-seed0" / expected.name
-        assert written.read_bytes() == expected.read_bytes(), f"{written} differs from {expected}"
+        written = run_dir / expected.name
+        assert written.read_bytes() == expected.read_bytes(), (
+            f"{written} differs from {expected}; if the change is meant to change results, `make golden` rewrites them")
+
+
+def test_regenerated_golden_csvs_match_and_a_changed_byte_does_not(tmp_path):
+    run_dir, golden_dir = tmp_path / "run", tmp_path / "golden"
+    run_dir.mkdir()
+    (run_dir / "episodes.csv").write_text("episode,skill\n0,walk\n")
+    golden_dir.mkdir()
+    (golden_dir / "stale.csv").write_text("gone\n")
+    write_golden(run_dir, golden_dir)
+    assert sorted(p.name for p in golden_dir.iterdir()) == ["episodes.csv"]
+    check_golden(run_dir, golden_dir)
+    (run_dir / "episodes.csv").write_text("episode,skill\n0,walk \n")
+    with pytest.raises(AssertionError, match="make golden"):
+        check_golden(run_dir, golden_dir)
 
 
 def test_cpu_kernels_are_pinned_for_the_golden_csvs():
@@ -80,21 +112,21 @@ def test_the_kernel_variables_are_honoured_below_this_cpu():
 
 
 @pytest.mark.parametrize("name", [e.name for e in EXPERIMENTS.training])
-def test_every_training_experiment_trains_at_smoke(results, name):
+def test_every_training_experiment_trains_at_smoke(results, name, regenerate):
     """Each training experiment runs real rl_games epochs and writes results that validate against the schema."""
     if name != "full":
         train(smoke(name, results), progress=False)
-    check_run(results, name)
+    check_run(results, name, regenerate)
     assert (results / name / "smoke-seed0" / "checkpoints" / "episode0002.pth").exists()
 
 
 @pytest.mark.parametrize("name", [e.name for e in EXPERIMENTS.deployment])
-def test_every_deployment_experiment_plays_the_full_checkpoint(results, name):
+def test_every_deployment_experiment_plays_the_full_checkpoint(results, name, regenerate):
     """Deployment experiments play the trained full policy with their switch off and write the same format."""
     from repro.experiments.evaluation import evaluate
 
     evaluate(smoke(name, results), progress=False)
-    check_run(results, name)
+    check_run(results, name, regenerate)
 
 
 def test_finished_run_is_not_retrained_and_unfinished_needs_resume(results):
