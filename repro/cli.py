@@ -333,7 +333,7 @@ def cmd_figures(args) -> int:
     def log(line: str) -> None:
         print(line.replace("pass preset= to draw those", "pass --preset NAME to draw those"), file=sys.stderr)
 
-    written = draw_figures(Path(args.results), Path(args.out), preset=preset, log=log)
+    written = draw_figures(Path(args.results), Path(args.out), preset=preset, log=log, seeds=args.seeds)
     for path in written:
         print(path)
     stale = stale_figures(Path(args.out), written)
@@ -441,6 +441,8 @@ def build_parser() -> argparse.ArgumentParser:
     figures.add_argument("--preset", help="draw this preset's runs (default: the largest preset with a complete "
                          "episode, e.g. cpu-episodes6)")  # fmt: skip
     figures.add_argument("--prune", action="store_true", help="remove figures the results no longer draw")
+    figures.add_argument("--seeds", type=count(1), help="seeds per experiment the claims table waits for before a "
+                         "verdict (default: the campaign's, as in reproduce)")  # fmt: skip
     figures.add_argument("--study", metavar="BASE", help="draw only the learning study of preset BASE and its "
                          "--set/--robot variants (study_BASE.png, .md) against their untrained floors")  # fmt: skip
     figures.set_defaults(func=cmd_figures)

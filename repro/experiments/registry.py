@@ -92,15 +92,20 @@ CAMPAIGN_SEEDS = {"full": 3}
 DEFAULT_CAMPAIGN_SEEDS = 2
 
 
+def campaign_seeds(experiment: Experiment, seeds: int | None = None) -> int:
+    """How many seeds the campaign trains `experiment` with (a deployment test: as many as the policy it plays)."""
+    if seeds is not None:
+        return seeds
+    return CAMPAIGN_SEEDS.get(experiment.evaluates or experiment.name, DEFAULT_CAMPAIGN_SEEDS)
+
+
 def campaign(first_seed: int = 0, seeds: int | None = None) -> list[tuple[Experiment, int]]:
     """(experiment, seed) pairs in the order `repro reproduce` runs them: in rounds of one seed each, so a stopped
     campaign has whole rounds; within a round the method first, then the untrained floors, the ablations and the
     deployment tests of that round's full policy. `seeds` gives every experiment that many seeds instead."""
 
     def count(experiment: Experiment) -> int:
-        if seeds is not None:
-            return seeds
-        return CAMPAIGN_SEEDS.get(experiment.evaluates or experiment.name, DEFAULT_CAMPAIGN_SEEDS)
+        return campaign_seeds(experiment, seeds)
 
     method = EXPERIMENTS.tagged("method")
     floors = [e for e in EXPERIMENTS.training if not e.updates]

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from repro.experiments.registry import EXPERIMENTS, campaign_seeds
 from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, floor_experiment, stats
 from repro.results import SKILL_ORDER, Results
 
@@ -286,11 +287,27 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
-def claims_markdown(results: Results) -> str:
-    """The claims table (Markdown) of one preset's results."""
+def _awaiting_seeds(claim: Claim, found: Finding, results: Results, seeds: int | None) -> Finding:
+    """A verdict short of the campaign's seeds (of the claim's experiment, or of full, its contrast) is so far only,
+    unless it is contradicted already."""
+    if found.verdict in (CONTRADICTED, OPEN):
+        return found
+    short = []
+    for name in dict.fromkeys((claim.experiment, REFERENCE_EXPERIMENT)):
+        have, planned = len(_seeds(results, name)), campaign_seeds(EXPERIMENTS[name], seeds)
+        if have < planned:
+            short.append(f"{name} has {have} of the campaign's {planned} seeds")
+    if not short:
+        return found
+    return Finding(found.ours, OPEN, f"so far {found.verdict}: {found.why}; {'; '.join(short)}")
+
+
+def claims_markdown(results: Results, seeds: int | None = None) -> str:
+    """The claims table (Markdown) of one preset's results. A verdict waits for the campaign's seeds of each
+    experiment (`registry.campaign_seeds`; `seeds` for every experiment if given)."""
     lines = ["| experiment | the paper | ours | verdict | why |", "|---|---|---|---|---|"]
     for claim in CLAIMS:
-        found = claim.check(results)
+        found = _awaiting_seeds(claim, claim.check(results), results, seeds)
         lines.append(f"| {claim.experiment} | {claim.paper} | {found.ours} | **{found.verdict}** | {found.why} |")
     return "\n".join([
         "# What the paper claims and what we see",
@@ -303,6 +320,6 @@ def claims_markdown(results: Results) -> str:
         "episode, given as the median over seeds (range, seeds). A skill is acquired in the first episode in which "
         f"the median robot passes it. \"{REPRODUCED}\" needs the contrast the claim draws (with full, or with the "
         f"untrained floor); \"{NOT_AT_SCALE}\": the runs exist but do not show it; \"{OPEN}\": the runs it needs "
-        "are missing or unfinished.",
+        "(the campaign's seeds of it and of full) are missing or unfinished.",
         "",
     ])  # fmt: skip

@@ -610,6 +610,7 @@ def main(
     out_dir: str | os.PathLike,
     preset: str | None = None,
     log: Callable[[str], None] | None = None,
+    seeds: int | None = None,
 ) -> list[Path]:
     """Draw every figure there is data for, from `results_dir` into `out_dir`.
 
@@ -621,6 +622,7 @@ def main(
         out_dir: Where figures go (created if needed).
         preset: Preset to draw; the largest-scale one present when None.
         log: Receives one line per skipped figure or notice (default: standard error).
+        seeds: Seeds per experiment the claims table waits for (default: the campaign's, full 3, every other 2).
 
     Returns:
         The files written.
@@ -661,7 +663,7 @@ def main(
     else:
         log(f"skipped {ACQUISITION_FILE}: no complete training episode at preset {chosen!r}")
     if not results.episodes.empty:
-        for name, text in ((SUCCESS_FILE, success_markdown(results)), (CLAIMS_FILE, claims_markdown(results))):
+        for name, text in ((SUCCESS_FILE, success_markdown(results)), (CLAIMS_FILE, claims_markdown(results, seeds))):
             path = out / name
             path.write_text(text, encoding="utf-8")
             written.append(path)

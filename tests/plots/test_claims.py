@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from repro.cli import main
 from repro.plots import claims
 from repro.results import SKILL_ORDER, RunWriter, load_results
 
@@ -143,3 +144,26 @@ def test_an_ablation_is_open_while_full_the_contrast_is_unfinished(tmp_path):
     write_run(tmp_path, "tree", 0, {"roll_over": 4})
     tree = finding(tmp_path, "tree")  # full does not kneel yet: "stuck at prone" has no contrast so far
     assert tree.verdict == claims.OPEN and "full: seed 0: 3 of 3 episodes, running" in tree.why
+
+
+def table_row(text, experiment, contains=""):
+    rows = [line for line in text.splitlines() if line.startswith(f"| {experiment} | ") and contains in line]
+    assert len(rows) == 1, rows
+    return rows[0]
+
+
+def test_a_verdict_waits_for_the_campaigns_seeds_unless_contradicted(tmp_path):
+    for seed in (0, 1, 2):
+        write_run(tmp_path, "full", seed, {"roll_over": 4})
+    write_run(tmp_path, "untrained", 0, {})
+    write_run(tmp_path, "sum", 0, {"roll_over": 4})
+    write_run(tmp_path, "single", 0, {"stand": 3})
+    text = claims.claims_markdown(load_results(tmp_path))
+    assert f"**{claims.REPRODUCED}**" in table_row(text, "full", "roll over by")  # full has its 3 seeds
+    summed = table_row(text, "sum")
+    assert f"**{claims.OPEN}** | so far {claims.NOT_AT_SCALE}" in summed
+    assert "sum has 1 of the campaign's 2 seeds" in summed
+    assert f"**{claims.CONTRADICTED}**" in table_row(text, "single")  # a stand passed stays passed
+    assert main(["figures", "--results", str(tmp_path), "--out", str(tmp_path / "figures"), "--seeds", "1"]) == 0
+    settled = (tmp_path / "figures" / "claims.md").read_text()
+    assert f"**{claims.NOT_AT_SCALE}** | full does not stand either" in table_row(settled, "sum")
