@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from repro.experiments.registry import EXPERIMENTS, campaign_seeds
-from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, floor_experiment, stats
+from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, stats
 from repro.results import SKILL_ORDER, Results
 
 REPRODUCED = "reproduced"
@@ -102,10 +102,8 @@ def _finished(results: Results, experiment: str) -> bool:
 
 def _floor_pass(results: Results, experiment: str, skill: str) -> float | None:
     """The untrained floor's pass fraction of `skill` (all its robots, episodes and seeds), or None without one."""
-    name = floor_experiment(experiment)
-    rows = results.select(experiment=name).episodes if name else pd.DataFrame()
-    rows = rows.loc[rows["skill"] == skill] if len(rows) else rows
-    return float(rows["passed"].mean()) if len(rows) else None
+    passed = (stats.untrained_floor(results, experiment) or {}).get("passed", pd.Series(dtype=float))
+    return float(passed[skill]) if skill in passed.index else None
 
 
 def _missing(results: Results, *experiments: str) -> Finding | None:
