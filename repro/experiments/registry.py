@@ -103,13 +103,9 @@ def campaign(first_seed: int = 0, seeds: int | None = None) -> list[tuple[Experi
     """(experiment, seed) pairs in the order `repro reproduce` runs them: in rounds of one seed each, so a stopped
     campaign has whole rounds; within a round the method first, then the untrained floors, the ablations and the
     deployment tests of that round's full policy. `seeds` gives every experiment that many seeds instead."""
-
-    def count(experiment: Experiment) -> int:
-        return campaign_seeds(experiment, seeds)
-
     method = EXPERIMENTS.tagged("method")
     floors = [e for e in EXPERIMENTS.training if not e.updates]
     ablations = [e for e in EXPERIMENTS.training if e.updates and e not in method]
     order = [*method, *floors, *ablations, *EXPERIMENTS.deployment]
-    rounds = max(count(e) for e in order)
-    return [(e, first_seed + r) for r in range(rounds) for e in order if r < count(e)]
+    rounds = max(campaign_seeds(e, seeds) for e in order)
+    return [(e, first_seed + r) for r in range(rounds) for e in order if r < campaign_seeds(e, seeds)]

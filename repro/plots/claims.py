@@ -113,6 +113,11 @@ def _missing(results: Results, *experiments: str) -> Finding | None:
     return None
 
 
+def _so_far(found: Finding, waiting_for: str) -> Finding:
+    """`found` as an open verdict: what the runs show so far, and what it waits for."""
+    return Finding(found.ours, OPEN, f"so far {found.verdict}: {found.why}; {waiting_for}")
+
+
 def _unless_unfinished(experiment: str, check: Callable[[Results], Finding]) -> Callable[[Results], Finding]:
     """An ablation's verdict stays open while its runs or full's (the contrast) are unfinished, unless the runs so far
     contradict it: a skill passed is passed, but "never" and "most fail" need the whole runs."""
@@ -122,8 +127,7 @@ def _unless_unfinished(experiment: str, check: Callable[[Results], Finding]) -> 
         unfinished = [e for e in (experiment, REFERENCE_EXPERIMENT) if not _finished(results, e)]
         if found.verdict in (CONTRADICTED, OPEN) or not unfinished:
             return found
-        runs = "; ".join(f"{e}: {_episodes_of(results, e)}" for e in unfinished)
-        return Finding(found.ours, OPEN, f"so far {found.verdict}: {found.why}; {runs}")
+        return _so_far(found, "; ".join(f"{e}: {_episodes_of(results, e)}" for e in unfinished))
 
     return settled
 
@@ -295,9 +299,7 @@ def _awaiting_seeds(claim: Claim, found: Finding, results: Results, seeds: int |
         have, planned = len(_seeds(results, name)), campaign_seeds(EXPERIMENTS[name], seeds)
         if have < planned:
             short.append(f"{name} has {have} of the campaign's {planned} seeds")
-    if not short:
-        return found
-    return Finding(found.ours, OPEN, f"so far {found.verdict}: {found.why}; {'; '.join(short)}")
+    return _so_far(found, "; ".join(short)) if short else found
 
 
 def claims_markdown(results: Results, seeds: int | None = None) -> str:

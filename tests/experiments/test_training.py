@@ -54,9 +54,10 @@ def check_run(results, name, regenerate=False):
     epochs_per_episode = SMOKE.episode_steps // SMOKE.horizon_length
     assert len(loaded.epochs) == expected_episodes * epochs_per_episode * 6
     assert episodes["max_reward"].between(0, 1).all()
+    run_dir = results / name / "smoke-seed0"
     if regenerate:
-        write_golden(results / name / "smoke-seed0", GOLDEN / name)
-    check_golden(results / name / "smoke-seed0", GOLDEN / name)
+        write_golden(run_dir, GOLDEN / name)
+    check_golden(run_dir, GOLDEN / name)
 
 
 def write_golden(run_dir, golden_dir):
