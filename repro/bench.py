@@ -259,9 +259,8 @@ BENCH_VECENV_TYPE = "REPRO_ICUB_TIMED"
 def _register_timed_env() -> None:
     """Register env `BENCH_ENV_NAME`: the rl_games adapter whose `step` also adds up its own wall time (s), the env
     side of an epoch timed around the real call rl_games makes; through rl_games' own registries (no patch)."""
-    from rl_games.common import env_configurations, vecenv
-
     from repro.experiments.rlgames_adapter import ENV_NAME, RlGamesVecEnv
+    from repro.experiments.rlgames_lib import env_configurations, vecenv
 
     class TimedVecEnv(RlGamesVecEnv):
         step_seconds = 0.0
@@ -284,7 +283,7 @@ def _epoch_timer():
     step: the timed adapter's seconds over the epoch; update: from `after_steps` (rollout done, dataset prepared) to
     the epoch's `after_print_stats`.
     """
-    from rl_games.common.algo_observer import AlgoObserver
+    from repro.experiments.rlgames_lib import AlgoObserver
 
     class EpochTimer(AlgoObserver):
         def __init__(self):
@@ -314,11 +313,10 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     The robots flail at full torque from the first step (the `no-clamp` experiment): a training episode's first
     epochs under the clamp's low torque, robots lying still, would time the cheapest part of the episode only.
     """
-    from rl_games.torch_runner import Runner
-
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
     from repro.experiments.registry import EXPERIMENTS
+    from repro.experiments.rlgames_lib import Runner
     from repro.experiments.training import rl_games_params
 
     preset = CPU.with_overrides(num_robots=robots, num_workers=workers)

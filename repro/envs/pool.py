@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 HANG_TIMEOUT = 20.0  # s a worker may go without finishing any robot's reset or step before it is declared hung
-START_TIMEOUT = 120.0  # s for a fresh worker to import its modules (slow on a loaded machine)
+START_TIMEOUT = 120.0  # s for a fresh worker to import its modules and build its robots (slow on a loaded machine)
 # One thread per worker: BLAS threads from W workers would fight over the same cores.
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 

@@ -5,8 +5,8 @@ memory (`repro.envs.shared_memory`) and only the small info dict is pickled, wit
 `repro bench` measures both; shared memory is the default (see the bench figures in the README).
 
 A worker that dies is detected at once (its process sentinel); one that makes no progress (no robot finished its
-command) for `hang_timeout` seconds is declared hung. Both raise `WorkerError` naming the worker, its robots and what
-it was doing, and every worker is shut down.
+command) for `hang_timeout` seconds is declared hung (`START_TIMEOUT` while it imports and builds its robots). Both
+raise `WorkerError` naming the worker, its robots and what it was doing, and every worker is shut down.
 """
 
 from __future__ import annotations
@@ -169,7 +169,7 @@ class ProcessPool:
                     count, robot = int(self.progress[w][0]), int(self.progress[w][1])
                     if count != seen[w][0]:
                         seen[w] = (count, now)
-                    limit = START_TIMEOUT if start and count == 0 else self.hang_timeout
+                    limit = START_TIMEOUT if start else self.hang_timeout
                     if now - seen[w][1] > limit:
                         what = "starting (importing modules)" if count == 0 else f"{doing}{robot_phrase(robot)}"
                         self._fail(w, doing, f"made no progress for {limit:.1f} s while {what}: it is hung")

@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from rl_games.torch_runner import Runner
 
 from repro.envs.icub_env import action_space, observation_space
 from repro.experiments.plan import RunPlan
 from repro.experiments.recording import EpisodeRecorder
 from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.rlgames_adapter import env_info
+from repro.experiments.rlgames_lib import Runner
 from repro.experiments.training import latest_checkpoint, rl_games_params, run_metadata
 from repro.results import RUN_FILE, read_run
 

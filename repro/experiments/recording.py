@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-from rl_games.common.diagnostics import DefaultDiagnostics, PpoDiagnostics
 
+from repro.experiments.rlgames_lib import DefaultDiagnostics, PpoDiagnostics
 from repro.results import QUARTILES, RunWriter
 
 if TYPE_CHECKING:

@@ -23,10 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from rl_games.common import env_configurations, vecenv
-from rl_games.common.ivecenv import IVecEnv
 
 from repro.experiments.plan import RunPlan
+from repro.experiments.rlgames_lib import IVecEnv, env_configurations, vecenv
 
 ENV_NAME = "repro_icub"
 VECENV_TYPE = "REPRO_ICUB"

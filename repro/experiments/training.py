@@ -1,7 +1,7 @@
 """Training through rl_games: the params tree from a run plan, the training loop's observer, checkpoints, run.json.
 
-rl_games itself is reached here and in `repro.experiments.rlgames_adapter` (the env it steps); evaluation plays its
-checkpoints with the same params tree.
+rl_games itself is reached here and in `repro.experiments.rlgames_adapter` (the env it steps), imported through
+`repro.experiments.rlgames_lib`; evaluation plays its checkpoints with the same params tree.
 """
 
 from __future__ import annotations
@@ -19,14 +19,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from rl_games.common.algo_observer import AlgoObserver
-from rl_games.torch_runner import Runner
 
 from repro.errors import ReproError
 from repro.experiments import checkpoints, runs
 from repro.experiments.plan import RunPlan
 from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder
 from repro.experiments.rlgames_adapter import ENV_NAME  # importing it registers the env with rl_games
+from repro.experiments.rlgames_lib import AlgoObserver, Runner
 from repro.results import DIAGNOSTICS_FILE, EPISODES_FILE, EPOCHS_FILE, RunWriter, load_run_folder
 from repro.rewards.skills import PASSING_SCORES
 

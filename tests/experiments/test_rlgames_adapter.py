@@ -1,19 +1,20 @@
 """The rl_games adapter: registration, the run plan as its only config, torch tensors out, real a2c epochs."""
 
 import dataclasses
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch
-from rl_games.common import env_configurations, vecenv
-from rl_games.common.algo_observer import AlgoObserver
-from rl_games.torch_runner import Runner
 
 from repro.experiments import rlgames_adapter
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.rlgames_adapter import ENV_NAME, RLGAMES_CPU_CONFIG, VECENV_TYPE, RlGamesVecEnv
+from repro.experiments.rlgames_lib import AlgoObserver, Runner, env_configurations, vecenv
 
 ROBOTS = 4
 HORIZON = 8  # control steps per epoch
@@ -99,6 +100,16 @@ def test_registered_with_rl_games():
     assert VECENV_TYPE in vecenv.vecenv_config
     rlgames_adapter.register()  # idempotent
     assert VECENV_TYPE in vecenv.vecenv_config
+
+
+def test_rl_games_is_imported_without_loading_the_compiler_and_torch_compile_is_restored():
+    """Importing the trainer leaves torch's inductor compiler unloaded (half of rl_games' import time) and
+    torch.compile as it was."""
+    code = ("import sys, torch; before = torch.compile; import repro.experiments.training; "
+            "print('torch._inductor.compile_fx' in sys.modules, torch.compile is before)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=os.environ)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "True"]
 
 
 def test_the_adapter_takes_a_plan_and_refuses_another_robot_count_or_seed(tmp_path):
