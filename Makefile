@@ -7,6 +7,9 @@ PRESET ?= cpu
 EXP ?= full
 RESULTS ?= results
 FIGURES ?= figures
+# Test processes (pytest-xdist; a file's tests stay in one): the suite keeps 2 cores busy where one process leaves
+# much of the second idle (imports, plotting, the learner's update between rollouts).
+TEST_WORKERS ?= 2
 
 .PHONY: install test golden run reproduce figures bench list lint clean
 
@@ -21,7 +24,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # After a change meant to change results (a reward, a passing score, the physics): the smoke runs' CSVs that the
 # training tests compare byte for byte are rewritten from this machine's runs; commit them with the change.

@@ -140,14 +140,13 @@ def test_resume_with_a_changed_graph_is_refused_naming_each_field(tmp_path):
     changed = tmp_path / "changed.json"
     changed.write_text(json.dumps(graph))
     before = (folder / "run.json").read_text()
-    resumed = smoke(tmp_path / "results", "--reward-graph", changed, "--resume")
-    again = smoke(tmp_path / "results", "--reward-graph", first, "--robots", 4, "--workers", 1)
-    status, err = finish(resumed)
+    status, err = finish(smoke(tmp_path / "results", "--reward-graph", changed, "--resume"))
     assert status == 1 and "was started with a different configuration" in err, err
     assert "reward.edges.crouch->stand: run has 0.5, asked 0.4" in err
     assert "reward.edges.roll_over->kneel: run has 'absent', asked 0.8" in err
     assert (folder / "run.json").read_text() == before  # nothing touched
-    status, err = finish(again)
+    # one after the other: each holds the folder's lock while it checks, so side by side one may meet the other
+    status, err = finish(smoke(tmp_path / "results", "--reward-graph", first, "--robots", 4, "--workers", 1))
     assert status == 1 and f"{folder} holds an unfinished run (status interrupted" in err and "--resume" in err
     assert sorted(p.name for p in folder.parent.iterdir()) == ["smoke-seed0"]
 

@@ -19,10 +19,10 @@ from repro.experiments.training import fork, train
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
-# The CSVs every experiment writes at smoke, seed 0: a refactor must leave them byte for byte the same. Regenerate
-# them (`make golden`) only for a change meant to change results (last: the seat rule of crouch and stand). They
-# depend on the CPU kernels torch, MKL and numpy pick; tests/conftest.py pins them to AVX2, so one set serves every
-# machine with AVX2 or newer.
+# The CSVs every experiment writes at smoke, seed 0: a refactor must leave them byte for byte the same, and so must a
+# second run with the same seed (this is the determinism test). Regenerate them (`make golden`) only for a change
+# meant to change results (last: the seat rule of crouch and stand). They depend on the CPU kernels torch, MKL and
+# numpy pick; tests/conftest.py pins them to AVX2, so one set serves every machine with AVX2 or newer.
 GOLDEN = Path(__file__).resolve().parent / "golden" / torch.backends.cpu.get_cpu_capability()
 
 
@@ -140,13 +140,6 @@ def test_finished_run_is_not_retrained_and_unfinished_needs_resume(results):
                       "machine": None, "wall_time": None, "steps_per_second": None})  # fmt: skip
     with pytest.raises(FileExistsError, match="--resume"):
         train(smoke("full", results, seed=9), progress=False)
-
-
-def test_same_seed_gives_identical_episodes(tmp_path, results):
-    """Two runs with the same seed write byte-identical episodes.csv and epochs.csv."""
-    train(smoke("full", tmp_path), progress=False)
-    for name in ("episodes.csv", "epochs.csv"):
-        assert (tmp_path / "full/smoke-seed0" / name).read_bytes() == (results / "full/smoke-seed0" / name).read_bytes()
 
 
 def cli(results, *extra):

@@ -247,7 +247,8 @@ def test_bad_input_raises_naming_file(results_dir, tmp_path):
 def test_one_preset_is_drawn(results_dir, tmp_path):
     """With runs at several presets, the largest-scale one is drawn and the others are named; unknown ones raise."""
     mixed = tmp_path / "mixed"
-    shutil.copytree(results_dir, mixed)
+    for name in ("full", "deploy-full", "deploy-no-cpg"):  # enough for a deployment figure, quick to draw
+        shutil.copytree(results_dir / name, mixed / name)
     fake_run(RunWriter(mixed, "full", "cpu", 0), np.random.default_rng(8), episodes=2, robots=7, epochs=3)
     messages = []
     written = figures.main(mixed, tmp_path / "out", log=messages.append)
