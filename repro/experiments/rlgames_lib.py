@@ -8,27 +8,18 @@ imported, and only that network, which nothing here uses, is left uncompiled.
 
 from __future__ import annotations
 
-import contextlib
-
 import torch
 
-
-@contextlib.contextmanager
-def _torch_compile_passes_through():
-    compile_ = torch.compile
-    torch.compile = lambda model=None, **_: model if model is not None else (lambda m: m)
-    try:
-        yield
-    finally:
-        torch.compile = compile_
-
-
-with _torch_compile_passes_through():
+_compile = torch.compile
+torch.compile = lambda model=None, **_: model if model is not None else (lambda m: m)
+try:
     from rl_games.common import env_configurations, vecenv
     from rl_games.common.algo_observer import AlgoObserver
     from rl_games.common.diagnostics import DefaultDiagnostics, PpoDiagnostics
     from rl_games.common.ivecenv import IVecEnv
     from rl_games.torch_runner import Runner
+finally:
+    torch.compile = _compile
 
 __all__ = ["AlgoObserver", "DefaultDiagnostics", "IVecEnv", "PpoDiagnostics", "Runner", "env_configurations",
            "vecenv"]  # fmt: skip

@@ -215,6 +215,13 @@ def test_hung_worker_is_a_clear_error():
             os.kill(pid, signal.SIGKILL)  # the env already killed it; make sure
 
 
+def test_hang_timeout_does_not_cover_the_workers_start():
+    """Building a worker's robots (URDF loads, settling) takes longer than a tight hang_timeout: the start has its
+    own limit (START_TIMEOUT), as a loaded machine needs."""
+    with VectorEnv(2, 2, CONFIG, reward=height_reward, hang_timeout=0.001) as env:
+        assert len(env.worker_pids) == 2
+
+
 def test_worker_exception_reaches_the_parent():
     """An exception inside a worker is raised in the parent with the worker's name and traceback."""
     with VectorEnv(2, 2, CONFIG, reward=failing_reward) as env:

@@ -1,7 +1,6 @@
 """The rl_games adapter: registration, the run plan as its only config, torch tensors out, real a2c epochs."""
 
 import dataclasses
-import os
 import subprocess
 import sys
 
@@ -107,7 +106,7 @@ def test_rl_games_is_imported_without_loading_the_compiler_and_torch_compile_is_
     torch.compile as it was."""
     code = ("import sys, torch; before = torch.compile; import repro.experiments.training; "
             "print('torch._inductor.compile_fx' in sys.modules, torch.compile is before)")  # fmt: skip
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=os.environ)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False", "True"]
 
