@@ -5,7 +5,9 @@ difference, so the smoke runs' golden CSVs (tests/experiments/golden) would need
 x86-64 machine with AVX2 runs the same kernels and one set serves them all. Users' runs are not pinned.
 """
 
+import json
 import os
+import subprocess
 import sys
 
 KERNEL_PINS = {
@@ -19,6 +21,22 @@ _too_late = sorted({"numpy", "torch"} & set(sys.modules))
 if _too_late:
     raise RuntimeError(f"{', '.join(_too_late)} imported before tests/conftest.py could pin the CPU kernels")
 os.environ.update(KERNEL_PINS)
+
+import pytest  # noqa: E402  (after the pins: pytest's plugins may import numpy)
+
+
+@pytest.fixture
+def modules_loaded_by():
+    """Imports modules in a fresh interpreter and returns every module that import loaded (the suite's own
+    process has imported everything, so an import-light check needs a new one)."""
+
+    def loaded(*modules: str) -> set[str]:
+        code = f"import json, sys, {', '.join(modules)}; print(json.dumps(sorted(sys.modules)))"
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        return set(json.loads(done.stdout))
+
+    return loaded
 
 
 def pytest_addoption(parser):

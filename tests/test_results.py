@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -349,12 +348,9 @@ def test_skill_order_matches_reward_module():
     assert SKILL_ORDER == tuple(skills.SKILL_NAMES)
 
 
-def test_results_module_is_import_light():
+def test_results_module_is_import_light(modules_loaded_by):
     """Importing repro.results pulls in neither the simulator nor the trainer."""
-    code = "import sys, repro.results; print(sorted(m for m in ('pybullet', 'torch', 'rl_games') if m in sys.modules))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=os.environ)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]"
+    assert not modules_loaded_by("repro.results") & {"pybullet", "torch", "rl_games"}
 
 
 def test_diagnostics_round_trip(writer, tmp_path):

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
@@ -276,15 +274,11 @@ def test_drawing_functions_make_their_own_axes(results):
         figures.plot_skill_comparison(quartiles, skill="jump")
 
 
-def test_figures_do_not_import_simulator_or_trainer():
+def test_figures_do_not_import_simulator_or_trainer(modules_loaded_by):
     """Importing repro.plots.figures loads no simulator, env, torch, trainer or GUI backend: of repro.experiments only
     the registry (the experiments' one home, import-light), none of the modules that build runs or train."""
-    forbidden = ("repro.envs.simulation", "repro.envs.icub_env", "repro.envs.vector", "pybullet", "torch", "rl_games")
-    forbidden += ("matplotlib.pyplot", "gymnasium")
-    code = (
-        f"import sys, repro.plots.figures; print([m for m in {forbidden!r} if m in sys.modules] + "
-        "[m for m in sys.modules if m.startswith('repro.experiments.') and m != 'repro.experiments.registry'])"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]"
+    forbidden = {"repro.envs.simulation", "repro.envs.icub_env", "repro.envs.vector", "pybullet", "torch", "rl_games"}
+    forbidden |= {"matplotlib.pyplot", "gymnasium"}
+    loaded = modules_loaded_by("repro.plots.figures")
+    assert not loaded & forbidden
+    assert {m for m in loaded if m.startswith("repro.experiments.")} == {"repro.experiments.registry"}

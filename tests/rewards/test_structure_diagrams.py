@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 from matplotlib.text import Annotation
 
@@ -69,11 +66,7 @@ def test_linear_layout_is_a_chain():
     assert [positions[s] for s in STRUCTURES["linear"].skills] == [(float(i), 0.0) for i in range(6)]
 
 
-def test_diagrams_do_not_import_the_simulator():
+def test_diagrams_do_not_import_the_simulator(modules_loaded_by):
     """Importing the diagrams (and the rewards) pulls in neither pybullet, torch, rl_games nor the simulation."""
-    code = (
-        "import sys, repro.plots.diagrams, repro.rewards.structures;"
-        "print([m for m in ('pybullet', 'torch', 'rl_games', 'repro.envs.simulation') if m in sys.modules])"
-    )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert result.stdout.strip() == "[]"
+    loaded = modules_loaded_by("repro.plots.diagrams", "repro.rewards.structures")
+    assert not loaded & {"pybullet", "torch", "rl_games", "repro.envs.simulation"}
