@@ -113,7 +113,7 @@ class RobotBatch:
             reward.reset()
 
     def _observe(self, state: RobotState) -> np.ndarray:
-        return build_observation(state, self.config.ego_centric, self.config.cpg, self.weight)
+        return build_observation(state, self.config.ego_centric, self.config.cpg, self.weight, self.config.root_height)
 
     def step(self, actions: np.ndarray):
         """Advance every robot one control step under `actions` (k, 32) in [-1, 1] (checked by the caller).

@@ -34,6 +34,9 @@ class EnvConfig:
 
     episode_steps: int = 3000  # control steps (1/60 s) before truncation (paper)
     ego_centric: bool = True  # observation relative to the root (paper); False: world frame (no-ego ablation)
+    # The ego-centric observation also carries the root's height above the floor. The paper's "center all raw
+    # poses at the robot's origin" may mean its cell's origin, which keeps heights; the default reads it as the root.
+    root_height: bool = False
     cpg: bool = True  # CPG signals in the observation; False zeroes them (same shape)
     clamp: bool = True  # action clamping: torque limit ramps from 0 to full over the first half of the episode
     clamp_ramp_fraction: float = 0.5  # fraction of the episode over which the clamp coefficient grows to 1

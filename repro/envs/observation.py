@@ -31,7 +31,7 @@ OBSERVATION_FIELDS: tuple[tuple[str, int], ...] = (
     ("link_orientation", _LINKS * 4),  # quaternion (x, y, z, w), w >= 0; ego: relative to the root
     ("link_linear_velocity", _LINKS * 3),  # ego: minus the root's rigid motion at the link, in the root frame
     ("link_angular_velocity", _LINKS * 3),  # ego: minus the root's, in the root frame
-    ("root_position", 3),  # world: the root's world position; ego: zeros (the origin)
+    ("root_position", 3),  # world: the root's world position; ego: zeros (the origin), z its height if root_height
     ("root_orientation", 4),  # world: the root frame's world orientation (w >= 0); ego: the identity
     ("root_linear_velocity", 3),  # ego: in the root frame (what an on-board sensor measures)
     ("root_angular_velocity", 3),
@@ -67,8 +67,11 @@ def _canonical(quaternion: np.ndarray) -> np.ndarray:
     return np.where(quaternion[..., 3:4] < 0, -quaternion, quaternion)
 
 
-def build_observation(state: RobotState, ego_centric: bool, cpg: bool, weight=_DEFAULT_WEIGHT) -> np.ndarray:
-    """Observation (N, OBSERVATION_SIZE) float32 for every robot in `state`; `weight` (N) scales the F/T readings."""
+def build_observation(state: RobotState, ego_centric: bool, cpg: bool, weight=_DEFAULT_WEIGHT,
+                      root_height: bool = False) -> np.ndarray:
+    """Observation (N, OBSERVATION_SIZE) float32 for every robot in `state`; `weight` (N) scales the F/T readings.
+    `root_height` keeps the root's height above the floor in the ego-centric root_position (the world frame has it).
+    """
     n = state.num_robots
     root_inverse = conjugate(state.base_orientation)[:, None]  # (N, 1, 4)
     position = state.body_position[:, 1:]
@@ -91,6 +94,8 @@ def build_observation(state: RobotState, ego_centric: bool, cpg: bool, weight=_D
         root_angular = rotate(root_inverse[:, 0], root_angular)
         gravity = rotate(root_inverse[:, 0], np.broadcast_to(GRAVITY_DIRECTION, root_linear.shape))
         root_position = np.zeros_like(root_position)
+        if root_height:
+            root_position[:, 2] = state.base_position[:, 2]
         root_orientation = np.broadcast_to([0.0, 0.0, 0.0, 1.0], root_orientation.shape)
     else:
         position = position + state.world_offset[:, None]

@@ -37,7 +37,8 @@ def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
     if preset.settle_steps is not None:
         simulation = dataclasses.replace(simulation, settle_steps=preset.settle_steps)
     return dataclasses.replace(EnvConfig(), episode_steps=preset.episode_steps, ego_centric=experiment.ego_centric,
-                               cpg=experiment.cpg, clamp=experiment.clamp, simulation=simulation)  # fmt: skip
+                               root_height=preset.root_height, cpg=experiment.cpg, clamp=experiment.clamp,
+                               simulation=simulation)  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,9 @@ LOG_FILE = "output.log"  # rl_games' prints and the workers' standard output
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # Fields that say where and how fast a run is computed, not what it computes: they may change on resume.
 RUNTIME_FIELDS = ("preset.name", "preset.num_workers")
+# Fields added after runs were recorded, each with the value that keeps the old behaviour: a run.json without the
+# field matches a request at that value (and only at it), so a new option leaves earlier runs resumable.
+ADDED_FIELDS: dict[str, Any] = {"preset.root_height": False, "env.root_height": False}
 CODE_PREFIX = "code."
 
 
@@ -298,7 +301,7 @@ def differences(stored: Mapping[str, Any], requested: Mapping[str, Any], legacy:
     names = set(stored) if legacy else set(stored) | set(requested)
     found = []
     for name in sorted(names - set(RUNTIME_FIELDS)):
-        old, new = stored.get(name, "absent"), requested.get(name, "absent")
+        old, new = stored.get(name, ADDED_FIELDS.get(name, "absent")), requested.get(name, "absent")
         if old != new:
             found.append(f"{name}: run has {old!r}, asked {new!r}")
     return found

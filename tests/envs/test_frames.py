@@ -96,6 +96,29 @@ def test_ego_centric_observation_ignores_offset_and_heading_the_world_frame_one_
         assert np.abs(_obs(world[0], "force_torque") - _obs(world[1], "force_torque")).max() > 0.01
 
 
+def test_root_height_adds_only_the_roots_height_to_the_ego_centric_observation(moving_state):
+    """With root_height the ego-centric observation differs only in root_position's z, which is the root's height,
+    and still ignores a grid offset and heading; the world frame, which has the height anyway, is unchanged."""
+    plain, tall = (build_observation(moving_state, True, True, root_height=h) for h in (False, True))
+    z = OBSERVATION_STRUCTURE["root_position"].start + 2
+    np.testing.assert_array_equal(np.unique(np.nonzero(plain != tall)[1]), [z])
+    np.testing.assert_allclose(tall[:, z], moving_state.base_position[:, 2], rtol=1e-6)
+    moved = _moved(moving_state, np.array((5.0, -5.0, 0.0)), 1.0)
+    np.testing.assert_allclose(build_observation(moved, True, True, root_height=True), tall, atol=2e-5)
+    world = [build_observation(moving_state, False, True, root_height=h) for h in (False, True)]
+    np.testing.assert_array_equal(world[0], world[1])
+
+
+def test_a_batch_with_root_height_observes_its_robots_heights():
+    """EnvConfig.root_height reaches the observation of real simulated robots."""
+    batch = RobotBatch(2, EnvConfig(root_height=True, simulation=FAST), _zero_reward, robot_ids=[0, 1])
+    batch.reset([0, 1], [seeding.np_random(s)[0] for s in (3, 4)])
+    heights = _obs(batch.observation, "root_position")[:, 2]
+    batch.close()
+    np.testing.assert_allclose(heights, batch.state.base_position[:, 2], rtol=1e-6)
+    assert (heights > 0.02).all()
+
+
 def test_full_and_no_ego_robots_share_offsets_headings_and_physics():
     """The same seeds give full and no-ego batches bit-identical states (grid offsets and headings included): only
     the observation differs. Robots sit on the grid by their global index; the world-frame root position shows it."""

@@ -166,6 +166,30 @@ def test_resume_across_code_versions_needs_allow_code_change():
         runs.check_same_config(meta, {**stored, "preset.num_robots": 8}, Path("r"), True, allow_code_change=True)
 
 
+def test_a_run_recorded_before_an_option_existed_matches_only_the_options_old_value():
+    """A field added since a run was made (runs.ADDED_FIELDS) is no difference at its old-behaviour value."""
+    meta = {"fingerprint": {"preset.num_robots": 4}}
+    for name, old in runs.ADDED_FIELDS.items():
+        assert runs.check_same_config(meta, {"preset.num_robots": 4, name: old}, Path("r"), resuming=True) == []
+        with pytest.raises(runs.ConfigMismatchError, match=f"{name}: run has {old!r}, asked 'other'"):
+            runs.check_same_config(meta, {"preset.num_robots": 4, name: "other"}, Path("r"), resuming=True)
+
+
+def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code():
+    """The campaign's committed runs stay resumable and reusable: apart from the code version, each run.json's
+    fingerprint is what its experiment, the cpu preset and its seed give today."""
+    from repro.experiments.plan import RunPlan
+    from repro.experiments.presets import CPU
+    from repro.experiments.training import run_fingerprint
+
+    paths = sorted((REPO / "results").glob("*/cpu-seed*/run.json"))
+    assert paths, "no committed cpu runs"
+    for path in paths:
+        meta = json.loads(path.read_text())
+        plan = RunPlan(EXPERIMENTS.get_experiment(path.parts[-3]), CPU, seed=meta["seed"])
+        runs.check_same_config(meta, run_fingerprint(plan), path.parent, resuming=False)  # raises on a difference
+
+
 def test_figures_ignore_an_empty_run_beside_a_complete_one(tmp_path, reference):
     """An unfinished `cpu` run with no complete episode does not hide a complete smoke run; stale files are named,
     and --prune removes them."""

@@ -43,6 +43,14 @@ def test_settings_reach_the_rl_games_params():
     assert params["config"]["lr_schedule"] == "linear" and preset.ppo.kl_threshold == CPU.ppo.kl_threshold
 
 
+def test_root_height_is_off_by_default_and_set_reaches_the_env():
+    """`--set root_height=true` turns on the ego-centric root height in the plan's env; no preset has it on."""
+    full = EXPERIMENTS.get_experiment("full")
+    assert not RunPlan(full, CPU).env.root_height
+    preset = with_settings(CPU, dict([parse_setting(CPU, "root_height=true")]))
+    assert RunPlan(full, preset).env.root_height and RunPlan(full, preset).env.ego_centric
+
+
 def test_the_paper_preset_trains_the_v3_robot_and_a_run_records_its_robot(tmp_path):
     """`paper` simulates the V3 iCub (as the paper does); `--robot` picks another model, renames the preset and is
     recorded in run.json, whence figure titles read it."""
