@@ -206,19 +206,24 @@ def below_full(experiment: str, skills: tuple[str, ...], paper: str) -> Claim:
         missing = _missing(results, experiment, REFERENCE_EXPERIMENT)
         if missing:
             return missing
-        parts, most_fail, below = [], [], []
+        parts, most_fail, below, above = [], [], [], []
         for skill in skills:
-            own = _last_pass(results, experiment, skill)
-            full = _last_pass(results, REFERENCE_EXPERIMENT, skill)
-            parts.append(f"{SKILL_LABELS[skill]} {_spread(own)} (full {_spread(full)})")
-            most_fail.append(float(np.median(own)) < stats.MEDIAN_ROBOT_FRACTION)
-            below.append(most_fail[-1] and float(np.median(own)) <= float(np.median(full)) - CLEARLY_BELOW)
+            own_pass, full_pass = (_last_pass(results, e, skill) for e in (experiment, REFERENCE_EXPERIMENT))
+            parts.append(f"{SKILL_LABELS[skill]} {_spread(own_pass)} (full {_spread(full_pass)})")
+            own, full = float(np.median(own_pass)), float(np.median(full_pass))
+            most_fail.append(own < stats.MEDIAN_ROBOT_FRACTION)
+            below.append(most_fail[-1] and own <= full - CLEARLY_BELOW)
+            if own >= full + CLEARLY_BELOW:
+                above.append(SKILL_LABELS[skill])
         ours = "; ".join(parts) + " pass in the last episode"
         if not any(most_fail):
             return Finding(ours, CONTRADICTED, "most of its robots pass")
         if any(below):
             return Finding(ours, REPRODUCED, f"most fail, at least {CLEARLY_BELOW:.0%} more than full's")
-        return Finding(ours, NOT_AT_SCALE, f"full's robots do not pass at least {CLEARLY_BELOW:.0%} more often")
+        why = f"full's robots do not pass at least {CLEARLY_BELOW:.0%} more often"
+        if above:  # the other way round from the claim: say so
+            why += f"; {experiment}'s pass {' and '.join(above)} at least {CLEARLY_BELOW:.0%} more often than full's"
+        return Finding(ours, NOT_AT_SCALE, why)
 
     return Claim(experiment, paper, _unless_unfinished(experiment, check))
 

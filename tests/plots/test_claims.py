@@ -90,6 +90,15 @@ def test_no_clamp_rarely_rolls_over_compared_with_full(tmp_path, no_clamp, full,
     assert f"roll over {no_clamp / ROBOTS:.0%} (1 seed) (full {full / ROBOTS:.0%} (1 seed))" in found.ours
 
 
+def test_an_ablation_that_passes_more_often_than_full_says_so(tmp_path):
+    """no-ego kneeling more often than full is not the paper's claim, and the why names the other direction."""
+    write_run(tmp_path, "no-ego", 0, {"roll_over": 4, "kneel": 1})
+    write_run(tmp_path, "full", 0, {"roll_over": 4})
+    found = finding(tmp_path, "no-ego")
+    assert found.verdict == claims.NOT_AT_SCALE
+    assert found.why.endswith("no-ego's pass kneel at least 20% more often than full's")
+
+
 def test_no_cpg_and_single_are_checked_against_how_far_full_gets(tmp_path):
     write_run(tmp_path, "full", 0, {"roll_over": 4, "kneel": 4, "crawl": 3, "stand": 2})
     write_run(tmp_path, "no-cpg", 0, {"roll_over": 4, "kneel": 3, "crouch": 2})
