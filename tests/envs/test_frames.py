@@ -113,9 +113,9 @@ def test_a_batch_with_root_height_observes_its_robots_heights():
     """EnvConfig.root_height reaches the observation of real simulated robots."""
     batch = RobotBatch(2, EnvConfig(root_height=True, simulation=FAST), _zero_reward, robot_ids=[0, 1])
     batch.reset([0, 1], [seeding.np_random(s)[0] for s in (3, 4)])
-    heights = _obs(batch.observation, "root_position")[:, 2]
+    heights, expected = _obs(batch.observation, "root_position")[:, 2], batch.state.base_position[:, 2]
     batch.close()
-    np.testing.assert_allclose(heights, batch.state.base_position[:, 2], rtol=1e-6)
+    np.testing.assert_allclose(heights, expected, rtol=1e-6)
     assert (heights > 0.02).all()
 
 

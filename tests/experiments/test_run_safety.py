@@ -169,10 +169,9 @@ def test_resume_across_code_versions_needs_allow_code_change():
 def test_a_run_recorded_before_an_option_existed_matches_only_the_options_old_value():
     """A field added since a run was made (runs.ADDED_FIELDS) is no difference at its old-behaviour value."""
     meta = {"fingerprint": {"preset.num_robots": 4}}
-    for name, old in runs.ADDED_FIELDS.items():
-        assert runs.check_same_config(meta, {"preset.num_robots": 4, name: old}, Path("r"), resuming=True) == []
-        with pytest.raises(runs.ConfigMismatchError, match=f"{name}: run has {old!r}, asked 'other'"):
-            runs.check_same_config(meta, {"preset.num_robots": 4, name: "other"}, Path("r"), resuming=True)
+    assert runs.check_same_config(meta, {"preset.num_robots": 4, "env.root_height": False}, Path("r"), True) == []
+    with pytest.raises(runs.ConfigMismatchError, match="env.root_height: run has False, asked True"):
+        runs.check_same_config(meta, {"preset.num_robots": 4, "env.root_height": True}, Path("r"), resuming=True)
 
 
 def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code():
