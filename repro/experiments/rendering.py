@@ -92,11 +92,23 @@ class Played:
     poses: dict[str, int] = dataclasses.field(default_factory=dict)
     final_pose: str | None = None
     restarts: list[int] = dataclasses.field(default_factory=list)
+    locked: set[str] = dataclasses.field(default_factory=set)  # skills whose first pass came before a parent's
 
     @property
     def score(self) -> tuple[int, float]:
-        """Skills passed, then the sum of the best rewards: how far this robot got."""
-        return len(self.passes), sum(self.best.values())
+        """Skills passed once unlocked, then the sum of the best rewards: how far this robot got."""
+        return len(set(self.passes) - self.locked), sum(self.best.values())
+
+
+def locked_skills(structure: RewardStructure, achievements: dict[str, Any]) -> dict[str, list[str]]:
+    """The skills `structure` does not pay yet, each with its parents (none of which has passed yet; roots are never
+    locked). A locked skill's raw score can pass first: crawl's is kneel's pose times a moment's speed.
+    `achievements` is the reward info's {edge name: achievement}."""
+    incoming: dict[str, list[Edge]] = {}
+    for edge in structure.edges:
+        incoming.setdefault(edge.child, []).append(edge)
+    return {child: [e.parent for e in edges] for child, edges in incoming.items()
+            if not any(np.max(achievements.get(e.name, 0.0)) > 0 for e in edges)}  # fmt: skip
 
 
 def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, terms: bool = False) -> Played:
@@ -135,12 +147,16 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, t
             if step > steps // 2:
                 played.poses[played.final_pose] = played.poses.get(played.final_pose, 0) + 1
         newly = [s for s, r in rewards.items() if s not in played.passes and r >= passing_scores[s]]
+        waiting = locked_skills(plan.reward, info.get("achievements", {}))
         for skill in newly:
             played.passes[skill] = step
+        played.locked.update(skill for skill in newly if skill in waiting)
         if render and (newly or step % GIF_EVERY == 0 or step in quarters):
             frame = env.render()
             played.frames.append(frame[::GIF_SHRINK, ::GIF_SHRINK])  # the GIF at a size a README can carry
-            played.moments += [(skill, step, frame) for skill in newly]
+            for skill in newly:
+                label = f"{skill}'s score, before {' or '.join(waiting[skill])} passed" if skill in waiting else skill
+                played.moments.append((label, step, frame))
             if step in quarters:  # the motion between passes, and all there is when nothing passes
                 played.moments.append((quarters[step], step, frame))
         if truncated:
@@ -181,8 +197,9 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
 
     The policy's mean action by default; `stochastic` samples actions as during training. With `best_of` N, the
     robots of seeds `seed` .. `seed + N - 1` are played first without rendering, and the one that got furthest
-    (most skills passed, then the largest sum of best rewards) is replayed and drawn: the same episode, since a
-    seed fixes its start pose and its action noise.
+    (most skills passed once unlocked, then the largest sum of best rewards) is replayed and drawn: the same
+    episode, since a seed fixes its start pose and its action noise. A skill whose raw score passes before any of
+    its parents has is drawn under that name ("crawl's score, before kneel passed"), not as the skill.
     """
     import imageio.v3 as iio
     import matplotlib
@@ -209,7 +226,7 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
         ax.axis("off")
     for ax, (label, step, frame) in zip(axes.flat, moments, strict=False):
         ax.imshow(frame)
-        ax.set_title(f"{label.replace('_', ' ')}: step {step} ({step / 60:.1f} s)", fontsize=10)
+        ax.set_title(f"{label.replace('_', ' ')}\nstep {step} ({step / 60:.1f} s)", fontsize=10)
     missing = [s for s in plan.passing_scores if s not in played.passes]
     note = f"; not reached: {', '.join(missing)}" if missing else ""
     actions = "sampled actions" if stochastic else "mean actions"

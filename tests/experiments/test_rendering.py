@@ -9,10 +9,11 @@ import pytest
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
-from repro.experiments.rendering import inspect_policy, render_policy
+from repro.experiments.rendering import Played, inspect_policy, locked_skills, render_policy
 from repro.experiments.training import train
 from repro.rewards import skills
 from repro.rewards.poses import POSE_NAMES
+from repro.rewards.structures import get_structure, make_reward
 
 PRESET = dataclasses.replace(SMOKE, episodes=1)
 
@@ -23,6 +24,25 @@ def trained(tmp_path_factory):
     plan = RunPlan(EXPERIMENTS["full"], PRESET, seed=0, results_dir=tmp_path_factory.mktemp("results"))
     train(plan, progress=False)
     return plan, plan.checkpoint_dir / "episode0001.pth"
+
+
+def test_a_skill_stays_locked_for_the_filmstrip_until_a_parent_passes():
+    """A skill is locked until the structure pays it: until one parent's raw score has passed. So crawl's raw score
+    passing before kneel leaves crawl locked (the filmstrip names it as its score), but it unlocks stand, as the
+    reward does; roots and structures without edges are never locked."""
+    graph = get_structure("graph")
+    evaluator = make_reward(graph)
+    zero = {skill: np.zeros(1) for skill in graph.skills}
+    _, info = evaluator.evaluate({**zero, "roll_over": np.ones(1)})
+    assert locked_skills(graph, info["achievements"]) == {
+        "crouch": ["kneel"], "crawl": ["kneel"], "stand": ["crouch", "crawl"], "walk": ["stand"]}
+    _, info = evaluator.evaluate({**zero, "crawl": np.ones(1)})  # achievements are kept from earlier steps
+    assert locked_skills(graph, info["achievements"]) == {"crouch": ["kneel"], "crawl": ["kneel"], "walk": ["stand"]}
+    _, info = evaluator.evaluate({**zero, "kneel": np.ones(1)})
+    assert locked_skills(graph, info["achievements"]) == {"walk": ["stand"]}
+    assert locked_skills(get_structure("sum"), {}) == {}
+    early = Played(0, {"roll_over": 9, "crawl": 50}, {"roll_over": 1.0, "crawl": 0.7}, [], [], locked={"crawl"})
+    assert early.score == (1, 1.7)  # the furthest robot is picked by the skills it passed once unlocked
 
 
 def test_render_writes_a_filmstrip_and_a_gif(tmp_path, trained):
