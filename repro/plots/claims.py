@@ -46,10 +46,14 @@ class Claim:
     check: Callable[[Results], Finding]
 
 
+def _seed_count(n: int) -> str:
+    return f"{n} seed" + ("" if n == 1 else "s")
+
+
 def _spread(values: Sequence[float], percent: bool = True) -> str:
     """`median (min-max), n seeds` of per-seed values."""
     show = (lambda v: f"{v:.0%}") if percent else (lambda v: f"{v:.2f}")
-    n = f"{len(values)} seed" + ("s" if len(values) > 1 else "")
+    n = _seed_count(len(values))
     if min(values) == max(values):
         return f"{show(values[0])} ({'each of ' if len(values) > 1 else ''}{n})"
     return f"{show(float(np.median(values)))} ({show(min(values))}-{show(max(values))}, {n})"
@@ -236,7 +240,8 @@ def no_cpg_ceiling(results: Results) -> Finding:
     beyond = [s for s in BEYOND_KNEEL_AND_CROUCH if any(_median_passes(results, "no-cpg", s))]
     full_beyond = [s for s in BEYOND_KNEEL_AND_CROUCH if any(_median_passes(results, REFERENCE_EXPERIMENT, s))]
     passed = [SKILL_LABELS[s] for s in SKILL_ORDER if any(_median_passes(results, "no-cpg", s))]
-    ours = "median robot passes: " + (", ".join(passed) or "nothing") + f" ({len(_seeds(results, 'no-cpg'))} seeds)"
+    seeds = _seed_count(len(_seeds(results, "no-cpg")))
+    ours = "median robot passes: " + (", ".join(passed) or "nothing") + f" ({seeds})"
     if beyond:
         return Finding(ours, CONTRADICTED, f"it passes {', '.join(SKILL_LABELS[s] for s in beyond)}")
     if not full_beyond:

@@ -104,7 +104,8 @@ def test_no_cpg_and_single_are_checked_against_how_far_full_gets(tmp_path):
     write_run(tmp_path, "no-cpg", 0, {"roll_over": 4, "kneel": 3, "crouch": 2})
     write_run(tmp_path, "single", 0, {"stand": 3})
     no_cpg = finding(tmp_path, "no-cpg")
-    assert no_cpg.verdict == claims.REPRODUCED and "roll over, kneel, crouch" in no_cpg.ours
+    assert no_cpg.verdict == claims.REPRODUCED
+    assert no_cpg.ours == "median robot passes: roll over, kneel, crouch (1 seed)"
     assert finding(tmp_path, "single").verdict == claims.CONTRADICTED  # its median robot stands
     assert finding(tmp_path, "sum").verdict == claims.OPEN  # no run
 
