@@ -147,7 +147,7 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, t
             if step > steps // 2:
                 played.poses[played.final_pose] = played.poses.get(played.final_pose, 0) + 1
         newly = [s for s, r in rewards.items() if s not in played.passes and r >= passing_scores[s]]
-        waiting = locked_skills(plan.reward, info.get("achievements", {}))
+        waiting = locked_skills(plan.reward, info.get("achievements", {})) if newly else {}
         for skill in newly:
             played.passes[skill] = step
         played.locked.update(skill for skill in newly if skill in waiting)
