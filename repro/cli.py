@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import dataclasses
 import os
+import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -258,16 +259,22 @@ def cmd_list(args) -> int:
 
 def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) -> list[str]:
     """One line per run of the campaign at `preset`: finished, how many episodes an unfinished one has, or not
-    started; then how many are finished."""
+    started; then how many are finished and, at a registered preset, the episodes left and their time at the median
+    speed of the finished training runs."""
     from repro.results import ResultsError, RunWriter, parse_run_folder, read_run, run_dir
 
     lines, finished, started = [], 0, 0
+    left, speeds = 0, []  # episodes still to play; the finished training runs' robot-steps/s
     plan = campaign(0, seeds)
     width = max(len(e.name) for e, _ in plan)
     for experiment, seed in plan:
         folder = run_dir(results_dir, experiment.name, preset, seed)
         if not (folder / "run.json").is_file():
             state = "not started"
+            if preset in PRESETS:
+                from repro.experiments.plan import RunPlan
+
+                left += RunPlan(experiment, PRESETS[preset], seed).episodes
         else:
             started += 1
             try:
@@ -276,6 +283,11 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
                 planned = meta.get("episodes", "?")
                 state = f"{meta['status']}, {done} of {planned} episodes"
                 finished += meta["status"] == "finished"
+                if meta["status"] != "finished" and isinstance(planned, int):
+                    left += planned - done
+                trained = experiment.updates and not experiment.is_deployment
+                if meta["status"] == "finished" and trained and meta.get("steps_per_second"):
+                    speeds.append(meta["steps_per_second"])
             except ResultsError as error:
                 state = f"unreadable: {error}"
         lines.append(f"{experiment.name:<{width}}  seed {seed}  {state}")
@@ -284,6 +296,16 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
         lines.append(f"no runs at preset {preset!r} in {results_dir}; presets with runs: {', '.join(found) or 'none'}")
     lines.append(f"{finished} of {len(plan)} campaign runs finished at preset {preset} in {results_dir}; "
                  "`repro reproduce` continues where they stopped")  # fmt: skip
+    if left and preset in PRESETS:
+        robot_steps = left * PRESETS[preset].num_robots * PRESETS[preset].episode_steps
+        estimate = f"{left} episodes ({robot_steps:,} robot-steps) left"
+        if speeds:
+            speed = statistics.median(speeds)
+            hours = robot_steps / speed / 3600
+            time_left = f"{hours:.1f} hours" if hours >= 1 else f"{hours * 60:.0f} minutes"
+            estimate += (f": about {time_left} at {speed:.0f} robot-steps/s, the median speed of the {len(speeds)} "
+                         "finished training runs here (on the machines that made them)")
+        lines.append(estimate)
     return lines
 
 

@@ -157,6 +157,10 @@ def test_reproduce_runs_the_campaign_in_order_resuming(monkeypatch, capsys):
     assert f"[{len(calls)}/{len(calls)}] deploy-no-clamp seed 4: finished" in capsys.readouterr().err
 
 
+STATUS_META = {"num_robots": 4, "episodes": 2, "config": {}, "git_commit": None, "versions": {}, "machine": "test",
+               "wall_time": None, "steps_per_second": None}  # fmt: skip
+
+
 def test_status_lists_every_campaign_run(tmp_path):
     """`repro status` gives each campaign run its state from the results folder, and names the presets that have
     runs when the one asked for has none."""
@@ -164,13 +168,34 @@ def test_status_lists_every_campaign_run(tmp_path):
     from repro.results import RunWriter
 
     writer = RunWriter(tmp_path, "full", "smoke", 0)
-    writer.write_run({"status": "running", "num_robots": 2, "episodes": 2, "config": {},
-                      "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
-                      "steps_per_second": None})  # fmt: skip
+    writer.write_run(STATUS_META | {"status": "running"})
     writer.append_episodes([{"episode": 0, "robot": 0, "skill": "roll_over", "max_reward": 0.5, "passed": False,
                              "global_step": 64, "max_gated": 0.5, "first_pass_step": None}])  # fmt: skip
     lines = cli.campaign_status(tmp_path, "smoke", seeds=1)
     assert lines[0].split() == ["full", "seed", "0", "running,", "1", "of", "2", "episodes"]
-    assert len(lines) == len(EXPERIMENTS) + 1 and all(line.endswith("not started") for line in lines[1:-1])
-    assert lines[-1].startswith(f"0 of {len(EXPERIMENTS)} campaign runs finished at preset smoke")
-    assert "presets with runs: smoke" in cli.campaign_status(tmp_path, "cpu")[-2]
+    assert len(lines) == len(EXPERIMENTS) + 2 and all(line.endswith("not started") for line in lines[1:-2])
+    assert lines[-2].startswith(f"0 of {len(EXPERIMENTS)} campaign runs finished at preset smoke")
+    # full's last episode, 7 ablations and 2 floors of 2 episodes, 3 deployment tests of 1; no speed measured yet
+    assert lines[-1] == f"22 episodes ({22 * 4 * 64:,} robot-steps) left"
+    assert any("presets with runs: smoke" in line for line in cli.campaign_status(tmp_path, "cpu"))
+
+
+def test_status_estimates_the_time_left_from_finished_training_runs(tmp_path):
+    """The time left is at the median speed of the finished training runs: a deployment test's speed (no learner
+    updates) and an unfinished run's do not count."""
+    from repro import cli
+    from repro.results import RunWriter
+
+    def run(name, status, speed):
+        RunWriter(tmp_path, name, "smoke", 0).write_run(STATUS_META | {"status": status, "steps_per_second": speed})
+
+    run("single", "finished", 100.0)
+    run("sum", "finished", 300.0)
+    run("linear", "finished", 200.0)
+    run("tree", "running", 5000.0)
+    run("deploy-full", "finished", 9000.0)
+    left = 2 + 2 + 3 * 2 + 2 * 2 + 2  # full, tree, 3 ablations not started, 2 floors, 2 deployment tests of 1
+    minutes = left * 4 * 64 / 200 / 60
+    assert cli.campaign_status(tmp_path, "smoke", seeds=1)[-1] == (
+        f"{left} episodes ({left * 4 * 64:,} robot-steps) left: about {minutes:.0f} minutes at 200 robot-steps/s, "
+        "the median speed of the 3 finished training runs here (on the machines that made them)")
