@@ -114,7 +114,7 @@ SMOKE = dataclasses.replace(
 PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, CPU, SMOKE)}
 PRESET_CHANGES: dict[str, str] = {
     "paper": "the paper's numbers (12288 robots, minibatch 65536, 54 episodes of 3000 steps), the V3 iCub",
-    "cpu": "32 robots, minibatch 1024, 20 episodes, the V3 iCub: about 1.6 hours per experiment on 2 cores",
+    "cpu": "32 robots, minibatch 1024, 20 episodes, the V3 iCub: 1.5-3 hours per experiment on 2 cores",
     "smoke": "4 robots, 2 episodes of 64 steps, 16-step epochs, short settling: a whole experiment in seconds",
 }
 
