@@ -444,7 +444,7 @@ def skill_acquisition_markdown(results: Results) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     recorded = [str(int(episodes.loc[episodes["experiment"] == n, "episode"].max()) + 1) for n in names]
     lines.append("| episodes recorded | " + " | ".join([str(PAPER_EPISODES), *recorded]) + " |")
-    lines.append("| robots | not stated | " + " | ".join(_robots(results.runs, n) for n in names) + " |")
+    lines.append("| robots | not stated | " + " | ".join(_robots(results.runs, n, episodes) for n in names) + " |")
     runs = {k: v for k, v in results.runs.items() if k.experiment in names}
     floor = (
         f"The `{UNTRAINED}` column is the initial policy played with no updates: a pass there is chance (flailing), "
@@ -505,7 +505,7 @@ def success_markdown(results: Results) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for skill in SKILL_ORDER:
         lines.append("| " + " | ".join([SKILL_LABELS[skill], *(cell(n, skill) for n in names)]) + " |")
-    lines.append("| robots | " + " | ".join(_robots(results.runs, n) for n in names) + " |")
+    lines.append("| robots | " + " | ".join(_robots(results.runs, n, results.episodes) for n in names) + " |")
     runs = {k: v for k, v in results.runs.items() if k.experiment in names}
     return "\n".join(
         [
@@ -697,8 +697,14 @@ def _diagrams(out: Path, log: Callable[[str], None]) -> list[Path]:
     return [Path(p) for p in draw_all_structures(out)]
 
 
-def _robots(runs: Mapping[RunKey, Mapping], experiment: str) -> str:
-    counts = [int(meta["num_robots"]) for key, meta in runs.items() if key.experiment == experiment]
+def _robots(runs: Mapping[RunKey, Mapping], experiment: str, episodes: pd.DataFrame | None = None) -> str:
+    """The robots behind an experiment's rows. Given `episodes`, only runs with a row there count: a table of
+    episodes does not pool the robots of a seed still in its first episode."""
+    keys = [key for key in runs if key.experiment == experiment]
+    if episodes is not None:
+        recorded = set(episodes.loc[episodes["experiment"] == experiment, ["preset", "seed"]].itertuples(index=False))
+        keys = [key for key in keys if (key.preset, key.seed) in recorded]
+    counts = [int(runs[key]["num_robots"]) for key in keys]
     if not counts:
         return "no runs"
     if len(counts) == 1:

@@ -222,6 +222,23 @@ def test_run_in_progress_draws_the_episodes_it_has(tmp_path):
     np.testing.assert_array_equal(lines_by_gid(no_cpg.axes[0])["walk"][0], [1, 2, 3])
 
 
+def test_tables_count_only_seeds_with_a_recorded_episode(tmp_path):
+    """A second seed still in its first episode adds no robots to the tables of episodes, until it records one."""
+    rng = np.random.default_rng(3)
+    fake_run(RunWriter(tmp_path, "full", "smoke", 0), rng, episodes=2, robots=3, epochs=4)
+    starting = RunWriter(tmp_path, "full", "smoke", 1)
+    fake_run(starting, rng, episodes=1, robots=3, epochs=4)
+    finished_episode = starting.episodes_path.read_text()
+    starting.episodes_path.write_text(finished_episode.splitlines()[0] + "\n")
+    for table in (figures.success_markdown, figures.skill_acquisition_markdown):
+        robots_row = next(line for line in table(load_results(tmp_path)).splitlines() if line.startswith("| robots"))
+        assert robots_row.endswith("| 3 robots |"), robots_row
+    starting.episodes_path.write_text(finished_episode)
+    robots_row = next(line for line in figures.success_markdown(load_results(tmp_path)).splitlines()
+                      if line.startswith("| robots"))  # fmt: skip
+    assert robots_row.endswith("| 6 robots (2 seeds) |"), robots_row
+
+
 def test_bad_input_raises_naming_file(results_dir, tmp_path):
     """A missing folder, a malformed CSV or a missing column stops main with a ResultsError naming the file."""
     with pytest.raises(ResultsError, match="does not exist"):
