@@ -229,14 +229,16 @@ def test_tables_count_only_seeds_with_a_recorded_episode(tmp_path):
     starting = RunWriter(tmp_path, "full", "smoke", 1)
     fake_run(starting, rng, episodes=1, robots=3, epochs=4)
     finished_episode = starting.episodes_path.read_text()
+
+    def robots_row(table) -> str:
+        return next(line for line in table(load_results(tmp_path)).splitlines() if line.startswith("| robots"))
+
     starting.episodes_path.write_text(finished_episode.splitlines()[0] + "\n")
     for table in (figures.success_markdown, figures.skill_acquisition_markdown):
-        robots_row = next(line for line in table(load_results(tmp_path)).splitlines() if line.startswith("| robots"))
-        assert robots_row.endswith("| 3 robots |"), robots_row
+        assert robots_row(table).endswith("| 3 robots |"), robots_row(table)
     starting.episodes_path.write_text(finished_episode)
-    robots_row = next(line for line in figures.success_markdown(load_results(tmp_path)).splitlines()
-                      if line.startswith("| robots"))  # fmt: skip
-    assert robots_row.endswith("| 6 robots (2 seeds) |"), robots_row
+    for table in (figures.success_markdown, figures.skill_acquisition_markdown):
+        assert robots_row(table).endswith("| 6 robots (2 seeds) |"), robots_row(table)
 
 
 def test_bad_input_raises_naming_file(results_dir, tmp_path):
