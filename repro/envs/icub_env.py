@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from repro.envs.batch import RewardFunction, RobotBatch
+from repro.envs.clamp import clamp_coefficient
 from repro.envs.joints import JOINT_NAMES
 from repro.envs.observation import OBSERVATION_SIZE, OBSERVATION_STRUCTURE
 from repro.envs.render import render_frame
@@ -63,10 +64,7 @@ class EnvConfig:
 
     def clamp_coefficient(self, step):
         """Clamp coefficient for the action of control step `step` (0-based; an int or an array of them)."""
-        step = np.asarray(step, dtype=np.float64)
-        if not self.clamp:
-            return np.ones_like(step)
-        return np.minimum(1.0, step / (self.clamp_ramp_fraction * self.episode_steps))
+        return clamp_coefficient(step, self.episode_steps, self.clamp_ramp_fraction, self.clamp)
 
     @property
     def stagnation_min_step(self) -> int:

@@ -18,6 +18,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from repro.envs.clamp import clamp_coefficient
 from repro.plots import (
     DEPLOY_CONTROL,
     DEPLOYMENT_EXPERIMENTS,
@@ -66,6 +67,7 @@ ABLATION_FILE = "ablation_structures.png"
 DEPLOYMENT_FILE = "deployment.png"
 ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
+PASS_TIMES_FILE = "pass_times.md"
 CLAIMS_FILE = "claims.md"
 DIAGNOSTICS_FILE = "diagnostics_{experiment}_seed{seed}.png"
 
@@ -526,6 +528,67 @@ def success_markdown(results: Results) -> str:
     )
 
 
+def pass_times_markdown(results: Results) -> str:
+    """When in its episode each skill is first passed, and the share of torque the clamp gave the robot then.
+
+    Every robot-episode of a training run that passed a skill counts (all episodes and seeds pooled): the step of
+    its first pass, in seconds, and the clamp coefficient at that step (`repro.envs.clamp`, with the run's
+    fingerprint; "n/a" for a run.json without one).
+
+    Args:
+        results: Results of one preset.
+
+    Returns:
+        Markdown text.
+    """
+    episodes = results.episodes
+    passed = episodes.loc[episodes["passed"] & episodes["first_pass_step"].notna()]
+    frames = []
+    for key, meta in results.runs.items():
+        own = (passed["experiment"] == key.experiment) & (passed["preset"] == key.preset) & (passed["seed"] == key.seed)
+        rows = passed.loc[own]
+        if key.experiment not in TRAINING or rows.empty:
+            continue
+        steps = rows["first_pass_step"].to_numpy(dtype=float)
+        found = meta.get("fingerprint", {})
+        try:
+            ramp = (int(found["env.episode_steps"]), float(found["env.clamp_ramp_fraction"]), bool(found["env.clamp"]))
+            coefficient = clamp_coefficient(steps, *ramp)
+        except KeyError:
+            coefficient = np.full(len(steps), np.nan)
+        dt = stats.control_dt(meta)
+        frames.append(rows.assign(seconds=steps * dt if dt else np.nan, coefficient=coefficient))
+    lines = ["| experiment | skill | robot-episodes passing | first pass: quartiles (s) | clamp coefficient at "
+             "the first pass: lowest, median | at full torque |", "|---|---|---|---|---|---|"]  # fmt: skip
+    table = pd.concat(frames) if frames else pd.DataFrame(columns=["experiment", "skill", "seconds", "coefficient"])
+    for name in _experiment_order(table["experiment"]):
+        for skill in SKILL_ORDER:
+            rows = table.loc[(table["experiment"] == name) & (table["skill"] == skill)]
+            if rows.empty:
+                continue
+            q1, median, q3 = rows["seconds"].quantile([0.25, 0.5, 0.75])
+            times = "n/a" if np.isnan(median) else f"{q1:.1f} / {median:.1f} / {q3:.1f}"
+            c = rows["coefficient"]
+            clamp = ("n/a", "n/a") if c.isna().all() else (f"{c.min():.2f}, {c.median():.2f}", f"{(c >= 1).mean():.0%}")
+            lines.append(f"| {name} | {SKILL_LABELS[skill]} | {len(rows)} | {times} | {clamp[0]} | {clamp[1]} |")
+    runs = {k: v for k, v in results.runs.items() if k.experiment in set(table["experiment"])}
+    return "\n".join(
+        [
+            "# When in the episode skills are first passed",
+            "",
+            f"Every robot-episode that passed a skill, all episodes and seeds pooled. {stats.scale_label(runs)}.",
+            "",
+            *lines,
+            "",
+            "Quartiles of the first pass's time from the episode's start; the clamp coefficient is the share of its "
+            "stall torque the robot had at that step (0 to 1 over the first half of the episode with the clamp, 1 "
+            "throughout without it). A pass is the raw reward reaching the skill's passing score (the `passed` "
+            "column of episodes.csv), so a skill still locked in the reward structure counts too.",
+            "",
+        ]
+    )
+
+
 def diagnostics_figure(results: Results, experiment: str, seed: int) -> Figure:
     """Training diagnostics of one run, per learner update: learning rate, KL, action noise, entropy, value loss
     and clip fraction (diagnostics.csv; rl_games' own TensorBoard files hold the same and more).
@@ -663,7 +726,9 @@ def main(
     else:
         log(f"skipped {ACQUISITION_FILE}: no complete training episode at preset {chosen!r}")
     if not results.episodes.empty:
-        for name, text in ((SUCCESS_FILE, success_markdown(results)), (CLAIMS_FILE, claims_markdown(results, seeds))):
+        tables = ((SUCCESS_FILE, success_markdown(results)), (PASS_TIMES_FILE, pass_times_markdown(results)),
+                  (CLAIMS_FILE, claims_markdown(results, seeds)))
+        for name, text in tables:
             path = out / name
             path.write_text(text, encoding="utf-8")
             written.append(path)
@@ -730,6 +795,7 @@ __all__: Sequence[str] = [
     "deployment_figure",
     "diagnostics_figure",
     "main",
+    "pass_times_markdown",
     "plot_deployment_ratio",
     "plot_max_reward",
     "plot_pass_fraction",

@@ -88,6 +88,7 @@ def test_main_writes_every_figure_it_has_data_for(results_dir, tmp_path):
     trained = ("full", "single", "linear", "no-cpg", "untrained")
     expected = [f"training_{n}.png" for n in trained] + [f"diagnostics_{n}_seed0.png" for n in trained]
     expected += ["ablation_structures.png", "deployment.png", "skill_acquisition.md", "success_rates.md", "claims.md"]
+    expected += ["pass_times.md"]
     assert [n for n in names if n in expected] == sorted(expected)
     for path in written:
         assert path.exists() and path.stat().st_size > 0
@@ -239,6 +240,33 @@ def test_tables_count_only_seeds_with_a_recorded_episode(tmp_path):
     starting.episodes_path.write_text(finished_episode)
     for table in (figures.success_markdown, figures.skill_acquisition_markdown):
         assert robots_row(table).endswith("| 6 robots (2 seeds) |"), robots_row(table)
+
+
+def test_pass_times_give_the_torque_the_clamp_allowed_at_each_first_pass(tmp_path):
+    """Each run's clamp is read from its fingerprint: on a 100-step episode clamped over its first half, a pass at
+    step 25 had half the torque and one at step 75 full torque; every pass of an unclamped run had full torque. A
+    robot that never passed is not counted."""
+
+    def run(experiment: str, clamp: bool, first_passes: list[int | None]) -> None:
+        writer = RunWriter(tmp_path, experiment, "smoke", 0)
+        fingerprint = {"env.episode_steps": 100, "env.clamp_ramp_fraction": 0.5, "env.clamp": clamp}
+        writer.write_run({"status": "finished", "num_robots": len(first_passes), "fingerprint": fingerprint,
+                          "config": {"simulation": {"physics_dt": 0.005, "substeps": 4}},  # 0.02 s per step
+                          "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
+                          "steps_per_second": None})  # fmt: skip
+        writer.append_episodes([
+            {"episode": 0, "robot": robot, "skill": skill, "max_reward": 0.9 if passes else 0.1, "passed": passes,
+             "global_step": 100 * len(first_passes), "max_gated": 0.0, "first_pass_step": step if passes else None}
+            for robot, step in enumerate(first_passes) for skill in SKILL_ORDER
+            for passes in [step is not None and skill == "roll_over"]
+        ])  # fmt: skip
+
+    run("full", clamp=True, first_passes=[25, 75, None])
+    run("no-clamp", clamp=False, first_passes=[25])
+    table = figures.pass_times_markdown(load_results(tmp_path))
+    rows = [line for line in table.splitlines() if line.startswith(("| full", "| no-clamp"))]
+    assert rows == ["| full | roll over | 2 | 0.8 / 1.0 / 1.2 | 0.50, 0.75 | 50% |",
+                    "| no-clamp | roll over | 1 | 0.5 / 0.5 / 0.5 | 1.00, 1.00 | 100% |"]  # fmt: skip
 
 
 def test_bad_input_raises_naming_file(results_dir, tmp_path):
