@@ -11,11 +11,12 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "repro"
 
-# Layer -> the modules in it (patterns, first match wins), bottom first. The robot state is the bottom layer;
-# the simulation and the rewards both build on it and never on each other; the env composes them.
+# Layer -> the modules in it (patterns, first match wins), bottom first. The robot state is the bottom layer (its
+# joints and bodies, and the share of torque the clamp gives it, numpy only); the simulation and the rewards both
+# build on it and never on each other; the env composes them.
 LAYERS = (
     ("base", ("repro", "repro.errors")),
-    ("state", ("repro.envs", "repro.envs.joints", "repro.envs.state")),
+    ("state", ("repro.envs", "repro.envs.joints", "repro.envs.state", "repro.envs.clamp")),
     ("simulation", ("repro.envs.robots", "repro.envs.model", "repro.envs.simulation", "repro.envs.render")),
     ("rewards", ("repro.rewards", "repro.rewards.*")),
     ("env", ("repro.envs.*",)),
@@ -26,7 +27,8 @@ LAYERS = (
     ("cli", ("repro.cli",)),
 )
 # Layer -> the layers it may import (besides its own). Results and plots read files: never the env or training;
-# the plots read which experiments there are from the registry (names, tags, switches, summaries), the one home.
+# the plots read which experiments there are from the registry (names, tags, switches, summaries), the one home,
+# and the clamp's torque share at a recorded step from the state layer, which the rewards they draw build on.
 ALLOWED = {
     "base": set(),
     "state": {"base"},
@@ -36,7 +38,7 @@ ALLOWED = {
     "results": {"base"},
     "registry": {"base", "rewards"},
     "experiments": {"base", "state", "simulation", "rewards", "env", "results", "registry"},
-    "plots": {"base", "results", "rewards", "registry"},
+    "plots": {"base", "state", "results", "rewards", "registry"},
     "cli": {"base", "state", "simulation", "rewards", "env", "results", "registry", "experiments", "plots"},
 }
 
