@@ -545,10 +545,10 @@ def pass_times_markdown(results: Results) -> str:
     passed = episodes.loc[episodes["passed"] & episodes["first_pass_step"].notna()]
     frames = []
     for key, meta in results.runs.items():
+        if key.experiment not in TRAINING:
+            continue
         own = (passed["experiment"] == key.experiment) & (passed["preset"] == key.preset) & (passed["seed"] == key.seed)
         rows = passed.loc[own]
-        if key.experiment not in TRAINING or rows.empty:
-            continue
         steps = rows["first_pass_step"].to_numpy(dtype=float)
         found = meta.get("fingerprint", {})
         try:
