@@ -245,12 +245,13 @@ def test_tables_count_only_seeds_with_a_recorded_episode(tmp_path):
 def test_pass_times_give_the_torque_the_clamp_allowed_at_each_first_pass(tmp_path):
     """Each run's clamp is read from its fingerprint: on a 100-step episode clamped over its first half, a pass at
     step 25 had half the torque and one at step 75 full torque; every pass of an unclamped run had full torque. A
-    robot that never passed is not counted."""
+    robot that never passed is not counted. A run.json without a fingerprint gives "n/a" for the clamp."""
 
-    def run(experiment: str, clamp: bool, first_passes: list[int | None]) -> None:
+    def run(experiment: str, clamp: bool | None, first_passes: list[int | None]) -> None:
         writer = RunWriter(tmp_path, experiment, "smoke", 0)
         fingerprint = {"env.episode_steps": 100, "env.clamp_ramp_fraction": 0.5, "env.clamp": clamp}
-        writer.write_run({"status": "finished", "num_robots": len(first_passes), "fingerprint": fingerprint,
+        meta = {} if clamp is None else {"fingerprint": fingerprint}
+        writer.write_run({"status": "finished", "num_robots": len(first_passes), **meta,
                           "config": {"simulation": {"physics_dt": 0.005, "substeps": 4}},  # 0.02 s per step
                           "git_commit": None, "versions": {}, "machine": "test", "wall_time": None,
                           "steps_per_second": None})  # fmt: skip
@@ -263,9 +264,11 @@ def test_pass_times_give_the_torque_the_clamp_allowed_at_each_first_pass(tmp_pat
 
     run("full", clamp=True, first_passes=[25, 75, None])
     run("no-clamp", clamp=False, first_passes=[25])
+    run("sum", clamp=None, first_passes=[25])
     table = figures.pass_times_markdown(load_results(tmp_path))
-    rows = [line for line in table.splitlines() if line.startswith(("| full", "| no-clamp"))]
+    rows = [line for line in table.splitlines() if line.startswith(("| full", "| no-clamp", "| sum"))]
     assert rows == ["| full | roll over | 2 | 0.8 / 1.0 / 1.2 | 0.50, 0.75 | 50% |",
+                    "| sum | roll over | 1 | 0.5 / 0.5 / 0.5 | n/a | n/a |",
                     "| no-clamp | roll over | 1 | 0.5 / 0.5 / 0.5 | 1.00, 1.00 | 100% |"]  # fmt: skip
 
 
