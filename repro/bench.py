@@ -343,15 +343,19 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
             "source": "repro.experiments.training.rl_games_params(cpu preset) run through rl_games Runner"}  # fmt: skip
 
 
+def cpuinfo(field: str) -> str | None:
+    """A field of /proc/cpuinfo's first processor ("model name", "vendor_id"); None where there is no such file."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(field):
+                return line.split(":", 1)[1].strip()
+    return None
+
+
 def machine_info() -> dict[str, Any]:
     from repro.envs.pool import available_cores
 
-    cpu = platform.processor() or "unknown"
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+    cpu = cpuinfo("model name") or platform.processor() or "unknown"
     versions = {}
     for package in ("pybullet", "numpy", "torch", "rl-games"):
         with contextlib.suppress(metadata.PackageNotFoundError):

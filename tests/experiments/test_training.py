@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from repro.bench import cpuinfo
 from repro.errors import ReproError
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
@@ -19,23 +20,14 @@ from repro.experiments.training import fork, train
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def cpu_vendor() -> str:
-    """The CPU's vendor as Linux names it (GenuineIntel, AuthenticAMD); "unknown" elsewhere."""
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return "unknown"
-    return next((line.split(":", 1)[1].strip() for line in lines if line.startswith("vendor_id")), "unknown")
-
 # The CSVs every experiment writes at smoke, seed 0: a refactor must leave them byte for byte the same, and so must a
 # second run with the same seed (this is the determinism test). Regenerate them (`make golden`) only for a change
 # meant to change results (last: the seat rule of crouch and stand). They depend on the CPU kernels torch, MKL and
 # numpy pick; tests/conftest.py pins them to AVX2, so one set serves every machine with AVX2 or newer of one CPU
 # vendor: an Intel Xeon VM's smoke runs differ from an AMD EPYC VM's even so (vendor-specific library paths, MKL's
 # for one), so each vendor has its set.
-GOLDEN = Path(__file__).resolve().parent / "golden" / f"{torch.backends.cpu.get_cpu_capability()}-{cpu_vendor()}"
+KERNELS = f"{torch.backends.cpu.get_cpu_capability()}-{cpuinfo('vendor_id') or 'unknown'}"  # e.g. AVX2-GenuineIntel
+GOLDEN = Path(__file__).resolve().parent / "golden" / KERNELS
 
 
 def smoke(name, results, seed=0, preset=SMOKE):
