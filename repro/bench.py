@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from repro.machine import cpuinfo
 from repro.rewards.structures import DEFAULT_STRUCTURE, make_reward
 
 TIMED_SECONDS = 5.0  # s of stepping per measured case
@@ -341,15 +342,6 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
             "update_s": update_s, "total_s": total_s, "learner_share": 1.0 - env_s / total_s,
             "robot_steps_per_s": robot_steps / total_s,
             "source": "repro.experiments.training.rl_games_params(cpu preset) run through rl_games Runner"}  # fmt: skip
-
-
-def cpuinfo(field: str) -> str | None:
-    """A field of /proc/cpuinfo's first processor ("model name", "vendor_id"); None where there is no such file."""
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(field):
-                return line.split(":", 1)[1].strip()
-    return None
 
 
 def machine_info() -> dict[str, Any]:

@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "repro"
 # joints and bodies, and the share of torque the clamp gives it, numpy only); the simulation and the rewards both
 # build on it and never on each other; the env composes them.
 LAYERS = (
-    ("base", ("repro", "repro.errors")),
+    ("base", ("repro", "repro.errors", "repro.machine")),
     ("state", ("repro.envs", "repro.envs.joints", "repro.envs.state", "repro.envs.clamp")),
     ("simulation", ("repro.envs.robots", "repro.envs.model", "repro.envs.simulation", "repro.envs.render")),
     ("rewards", ("repro.rewards", "repro.rewards.*")),

@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from repro.bench import cpuinfo
 from repro.errors import ReproError
 from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.training import fork, train
+from repro.machine import cpuinfo
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
