@@ -322,7 +322,7 @@ def claims_markdown(results: Results, seeds: int | None = None) -> str:
     return "\n".join([
         "# What the paper claims and what we see",
         "",
-        f"{stats.scale_label(results.runs)}.",
+        f"{stats.scale_label(stats.with_episodes(results))}.",
         "",
         *lines,
         "",

@@ -325,7 +325,9 @@ def training_figure(results: Results, experiment: str) -> Figure:
         notes.append(f"no {floor_experiment(experiment)} floor at this preset")
     if stale:
         notes.append(f"seed(s) {','.join(map(str, stale))}: old episodes.csv (no gated rewards, no pass steps)")
-    fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(data.runs)}\n{'; '.join(notes)}")
+    shown = stats.with_episodes(data) or data.runs  # every run while none has a complete episode (in progress)
+    notes += [f"seed {k.seed}: no complete episode yet" for k in sorted(set(data.runs) - set(shown), key=str)]
+    fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(shown)}\n{'; '.join(notes)}")
     _legend(fig, ax_a if not quartiles.empty else ax_b)
     return fig
 
@@ -351,8 +353,8 @@ def ablation_figure(results: Results) -> Figure:
     for ax, skill in zip(axes, SKILL_ORDER, strict=True):
         plot_skill_comparison(quartiles, ax, skill=skill)
         ax.label_outer()
-    runs = {k: v for k, v in results.runs.items() if k.experiment in names}
-    robots = {n: _robots(results.runs, n) for n in names}
+    runs = {k: v for k, v in stats.with_episodes(results).items() if k.experiment in names}
+    robots = {n: _robots(results, n) for n in names}
     detail = "; " + ", ".join(f"{n} {r}" for n, r in robots.items()) if len(set(robots.values())) > 1 else ""
     fig.suptitle(
         f"Reward structures against the full graph reward: maximum reward per episode\n"
@@ -408,7 +410,7 @@ def deployment_figure(results: Results) -> Figure:
             continue
         seed, episode = chosen
         plot_progression(stats.epoch_progression(data.epochs, seed, episode), ax)
-        title = f"{name}: episode {episode + FIRST_SHOWN}, seed {seed}\n{_robots(results.runs, name)}"
+        title = f"{name}: episode {episode + FIRST_SHOWN}, seed {seed}\n{_robots(results, name)}"
         ax.set_title(title, fontsize=10)
         if ax is not top[0]:
             ax.set_ylabel("")
@@ -418,7 +420,7 @@ def deployment_figure(results: Results) -> Figure:
     bottom = fig.add_subplot(grid[1, :])
     plot_deployment_ratio(ratios, bottom)
     bottom.set_title(f"Deployed median maximum reward per skill, relative to {described}")
-    runs = {k: v for k, v in results.runs.items() if k.experiment in shown}
+    runs = {k: v for k, v in stats.with_episodes(results).items() if k.experiment in shown}
     fig.suptitle(f"Testing the trained full model with a switch removed at deployment\n{stats.scale_label(runs)}")
     _legend(fig, top[0])
     return fig
@@ -446,8 +448,8 @@ def skill_acquisition_markdown(results: Results) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     recorded = [str(int(episodes.loc[episodes["experiment"] == n, "episode"].max()) + 1) for n in names]
     lines.append("| episodes recorded | " + " | ".join([str(PAPER_EPISODES), *recorded]) + " |")
-    lines.append("| robots | not stated | " + " | ".join(_robots(results.runs, n, episodes) for n in names) + " |")
-    runs = {k: v for k, v in results.runs.items() if k.experiment in names}
+    lines.append("| robots | not stated | " + " | ".join(_robots(results, n) for n in names) + " |")
+    runs = {k: v for k, v in stats.with_episodes(results).items() if k.experiment in names}
     floor = (
         f"The `{UNTRAINED}` column is the initial policy played with no updates: a pass there is chance (flailing), "
         "so a skill counts as learned only where an experiment passes clearly earlier or more often than it."
@@ -507,8 +509,8 @@ def success_markdown(results: Results) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for skill in SKILL_ORDER:
         lines.append("| " + " | ".join([SKILL_LABELS[skill], *(cell(n, skill) for n in names)]) + " |")
-    lines.append("| robots | " + " | ".join(_robots(results.runs, n, results.episodes) for n in names) + " |")
-    runs = {k: v for k, v in results.runs.items() if k.experiment in names}
+    lines.append("| robots | " + " | ".join(_robots(results, n) for n in names) + " |")
+    runs = {k: v for k, v in stats.with_episodes(results).items() if k.experiment in names}
     return "\n".join(
         [
             "# Success rates",
@@ -571,7 +573,7 @@ def pass_times_markdown(results: Results) -> str:
             c = rows["coefficient"]
             clamp = ("n/a", "n/a") if c.isna().all() else (f"{c.min():.2f}, {c.median():.2f}", f"{(c >= 1).mean():.0%}")
             lines.append(f"| {name} | {SKILL_LABELS[skill]} | {len(rows)} | {times} | {clamp[0]} | {clamp[1]} |")
-    runs = {k: v for k, v in results.runs.items() if k.experiment in set(table["experiment"])}
+    runs = {k: v for k, v in stats.with_episodes(results).items() if k.experiment in set(table["experiment"])}
     return "\n".join(
         [
             "# When in the episode skills are first passed",
@@ -762,14 +764,10 @@ def _diagrams(out: Path, log: Callable[[str], None]) -> list[Path]:
     return [Path(p) for p in draw_all_structures(out)]
 
 
-def _robots(runs: Mapping[RunKey, Mapping], experiment: str, episodes: pd.DataFrame | None = None) -> str:
-    """The robots behind an experiment's rows. Given `episodes`, only runs with a row there count: a table of
-    episodes does not pool the robots of a seed still in its first episode."""
-    keys = [key for key in runs if key.experiment == experiment]
-    if episodes is not None:
-        recorded = set(episodes.loc[episodes["experiment"] == experiment, ["preset", "seed"]].itertuples(index=False))
-        keys = [key for key in keys if (key.preset, key.seed) in recorded]
-    counts = [int(runs[key]["num_robots"]) for key in keys]
+def _robots(results: Results, experiment: str) -> str:
+    """The robots behind an experiment's rows: a seed still in its first episode has none, so it does not count."""
+    runs = stats.with_episodes(results)
+    counts = [int(meta["num_robots"]) for key, meta in runs.items() if key.experiment == experiment]
     if not counts:
         return "no runs"
     if len(counts) == 1:

@@ -303,6 +303,13 @@ def deployment_ratio(reference: pd.DataFrame, deployed: pd.DataFrame) -> pd.Data
 LEGACY_ROBOT = "icub-v2_7"  # runs whose run.json predates the robot choice used V2_7
 
 
+def with_episodes(results: Results) -> dict[RunKey, dict[str, Any]]:
+    """The runs of `results` with at least one complete episode: a seed still in its first episode shows no rows,
+    so a figure's title does not count it."""
+    recorded = set(results.episodes[["experiment", "preset", "seed"]].itertuples(index=False))
+    return {key: meta for key, meta in results.runs.items() if (key.experiment, key.preset, key.seed) in recorded}
+
+
 def scale_label(runs: Mapping[RunKey, Mapping[str, Any]]) -> str:
     """One line stating preset, robots and seeds of some runs, e.g. `preset cpu, 64 robots, seed 0`.
 

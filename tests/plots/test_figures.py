@@ -223,8 +223,9 @@ def test_run_in_progress_draws_the_episodes_it_has(tmp_path):
     np.testing.assert_array_equal(lines_by_gid(no_cpg.axes[0])["walk"][0], [1, 2, 3])
 
 
-def test_tables_count_only_seeds_with_a_recorded_episode(tmp_path):
-    """A second seed still in its first episode adds no robots to the tables of episodes, until it records one."""
+def test_tables_and_titles_count_only_seeds_with_a_recorded_episode(tmp_path):
+    """A second seed still in its first episode adds no robots to the tables of episodes, and no seed to the
+    training figure's title (which says it is waiting), until it records one."""
     rng = np.random.default_rng(3)
     fake_run(RunWriter(tmp_path, "full", "smoke", 0), rng, episodes=2, robots=3, epochs=4)
     starting = RunWriter(tmp_path, "full", "smoke", 1)
@@ -237,9 +238,13 @@ def test_tables_count_only_seeds_with_a_recorded_episode(tmp_path):
     starting.episodes_path.write_text(finished_episode.splitlines()[0] + "\n")
     for table in (figures.success_markdown, figures.skill_acquisition_markdown):
         assert robots_row(table).endswith("| 3 robots |"), robots_row(table)
+    title = figures.training_figure(load_results(tmp_path), "full").get_suptitle()
+    assert ", seed 0 " in title and "seed 1: no complete episode yet" in title, title
     starting.episodes_path.write_text(finished_episode)
     for table in (figures.success_markdown, figures.skill_acquisition_markdown):
         assert robots_row(table).endswith("| 6 robots (2 seeds) |"), robots_row(table)
+    title = figures.training_figure(load_results(tmp_path), "full").get_suptitle()
+    assert ", seeds 0,1 " in title and "no complete episode" not in title, title
 
 
 def test_pass_times_give_the_torque_the_clamp_allowed_at_each_first_pass(tmp_path):
