@@ -18,6 +18,7 @@ from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
 from repro.experiments.registry import CAMPAIGN_SEEDS, DEFAULT_CAMPAIGN_SEEDS, EXPERIMENTS, campaign
+from repro.machine import cpuinfo
 
 if TYPE_CHECKING:
     from repro.experiments.plan import RunPlan
@@ -287,7 +288,8 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
                     left += planned - done
                 trained = experiment.updates and not experiment.is_deployment
                 if meta["status"] == "finished" and trained and meta.get("steps_per_second"):
-                    speeds.append(meta["steps_per_second"])
+                    machine = meta.get("machine")
+                    speeds.append((meta["steps_per_second"], isinstance(machine, dict) and machine.get("cpu")))
             except ResultsError as error:
                 state = f"unreadable: {error}"
         lines.append(f"{experiment.name:<{width}}  seed {seed}  {state}")
@@ -299,12 +301,16 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
     if left and preset in PRESETS:
         robot_steps = left * PRESETS[preset].num_robots * PRESETS[preset].episode_steps
         estimate = f"{left} episodes ({robot_steps:,} robot-steps) left"
+        cpu = cpuinfo("model name")
+        here = [speed for speed, made_on in speeds if cpu and made_on == cpu]  # machines differ about 2x in speed
         if speeds:
-            speed = statistics.median(speeds)
+            chosen = here or [speed for speed, _ in speeds]
+            speed = statistics.median(chosen)
             hours = robot_steps / speed / 3600
             time_left = f"{hours:.1f} hours" if hours >= 1 else f"{hours * 60:.0f} minutes"
-            estimate += (f": about {time_left} at {speed:.0f} robot-steps/s, the median speed of the {len(speeds)} "
-                         "finished training runs here (on the machines that made them)")
+            runs = f"{len(chosen)} finished training run" + ("" if len(chosen) == 1 else "s")
+            where = f"on this machine's CPU ({cpu})" if here else "here (on the machines that made them)"
+            estimate += f": about {time_left} at {speed:.0f} robot-steps/s, the median speed of the {runs} {where}"
         lines.append(estimate)
     return lines
 

@@ -10,6 +10,7 @@ from repro.experiments.plan import FLOOR_EPISODES, RunPlan
 from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_preset
 from repro.experiments.registry import EXPERIMENTS, Experiment, Registry, campaign
 from repro.experiments.training import rl_games_params
+from repro.machine import cpuinfo
 
 TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp", "untrained",
             "untrained-no-clamp"]  # fmt: skip
@@ -181,8 +182,8 @@ def test_status_lists_every_campaign_run(tmp_path):
 
 
 def test_status_estimates_the_time_left_from_finished_training_runs(tmp_path):
-    """The time left is at the median speed of the finished training runs: a deployment test's speed (no learner
-    updates) and an unfinished run's do not count."""
+    """The time left is at the median speed of the finished training runs (those made on this machine's CPU where
+    there are any): a deployment test's speed (no learner updates) and an unfinished run's do not count."""
     from repro import cli
     from repro.results import RunWriter
 
@@ -199,3 +200,12 @@ def test_status_estimates_the_time_left_from_finished_training_runs(tmp_path):
     assert cli.campaign_status(tmp_path, "smoke", seeds=1)[-1] == (
         f"{left} episodes ({left * 4 * 64:,} robot-steps) left: about {minutes:.0f} minutes at 200 robot-steps/s, "
         "the median speed of the 3 finished training runs here (on the machines that made them)")
+    # Once a finished run was made on this machine's CPU, the estimate is at its speed alone.
+    here = cpuinfo("model name")
+    RunWriter(tmp_path, "no-ego", "smoke", 0).write_run(
+        STATUS_META | {"status": "finished", "steps_per_second": 150.0, "machine": {"cpu": here}})
+    left -= 2
+    minutes = left * 4 * 64 / 150 / 60
+    assert cli.campaign_status(tmp_path, "smoke", seeds=1)[-1] == (
+        f"{left} episodes ({left * 4 * 64:,} robot-steps) left: about {minutes:.0f} minutes at 150 robot-steps/s, "
+        f"the median speed of the 1 finished training run on this machine's CPU ({here})")
