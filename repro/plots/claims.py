@@ -327,9 +327,9 @@ def claims_markdown(results: Results, seeds: int | None = None) -> str:
         *lines,
         "",
         "Pass fractions are robots whose maximum raw reward reached the skill's passing score in each seed's last "
-        "episode, given as the median over seeds (range, seeds). A skill is acquired in the first episode in which "
-        f"the median robot passes it. \"{REPRODUCED}\" needs the contrast the claim draws (with full, or with the "
-        f"untrained floor); \"{NOT_AT_SCALE}\": the runs exist but do not show it; \"{OPEN}\": the runs it needs "
-        "(the campaign's seeds of it and of full) are missing or unfinished.",
+        "episode (for a seed still training, its latest), given as the median over seeds (range, seeds). A skill is "
+        f"acquired in the first episode in which the median robot passes it. \"{REPRODUCED}\" needs the contrast "
+        f"the claim draws (with full, or with the untrained floor); \"{NOT_AT_SCALE}\": the runs exist but do not "
+        f"show it; \"{OPEN}\": the runs it needs (the campaign's seeds of it and of full) are missing or unfinished.",
         "",
     ])  # fmt: skip
