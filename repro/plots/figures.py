@@ -326,7 +326,7 @@ def training_figure(results: Results, experiment: str) -> Figure:
     if stale:
         notes.append(f"seed(s) {','.join(map(str, stale))}: old episodes.csv (no gated rewards, no pass steps)")
     shown = stats.with_episodes(data) or data.runs  # every run while none has a complete episode (in progress)
-    notes += [f"seed {k.seed}: no complete episode yet" for k in sorted(set(data.runs) - set(shown), key=str)]
+    notes += [f"seed {seed}: no complete episode yet" for seed in sorted(k.seed for k in set(data.runs) - set(shown))]
     fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(shown)}\n{'; '.join(notes)}")
     _legend(fig, ax_a if not quartiles.empty else ax_b)
     return fig

@@ -306,7 +306,7 @@ LEGACY_ROBOT = "icub-v2_7"  # runs whose run.json predates the robot choice used
 def with_episodes(results: Results) -> dict[RunKey, dict[str, Any]]:
     """The runs of `results` with at least one complete episode: a seed still in its first episode shows no rows,
     so a figure's title does not count it."""
-    recorded = set(results.episodes[["experiment", "preset", "seed"]].itertuples(index=False))
+    recorded = set(results.episodes[["experiment", "preset", "seed"]].drop_duplicates().itertuples(index=False))
     return {key: meta for key, meta in results.runs.items() if (key.experiment, key.preset, key.seed) in recorded}
 
 
