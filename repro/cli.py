@@ -402,11 +402,15 @@ def cmd_render(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from repro.experiments.rendering import inspect_policy
+    from repro.experiments.rendering import inspect_policy, run_of_checkpoint
 
+    checkpoint = Path(args.checkpoint)
     experiment, preset, seed = _checkpoint_run(args, "inspect")
-    print(inspect_policy(Path(args.checkpoint), experiment, preset, robots=args.robots, seed=seed, steps=args.steps,
-                         stochastic=not args.mean_actions, log=lambda line: print(line, file=sys.stderr)))  # fmt: skip
+    own = run_of_checkpoint(checkpoint)  # poses are recorded only in the run that made the checkpoint, as it ran
+    record_in = checkpoint.parent.parent if own and own[:2] == (experiment, preset) else None
+    print(inspect_policy(checkpoint, experiment, preset, robots=args.robots, seed=seed, steps=args.steps,
+                         stochastic=not args.mean_actions, log=lambda line: print(line, file=sys.stderr),
+                         record_in=record_in))  # fmt: skip
     return 0
 
 

@@ -6,6 +6,7 @@ Layout, one folder per run::
     <results>/<experiment>/<preset>-seed<S>/epochs.csv     one row per (episode, epoch, skill)
     <results>/<experiment>/<preset>-seed<S>/diagnostics.csv one row per learner update (training runs only)
     <results>/<experiment>/<preset>-seed<S>/run.json       run metadata (preset, config, versions, status, ...)
+    <results>/<experiment>/<preset>-seed<S>/poses.csv      where a checkpoint's robots are (`repro inspect`)
 
 episodes.csv per (episode, robot, skill): `max_reward` (the raw skill reward's maximum in the episode), `passed`
 (it reached the passing score of the run's own reward structure), `max_gated` (the maximum of the skill's gated
@@ -65,9 +66,20 @@ DIAGNOSTIC_COLUMNS = (
     "experiment", "preset", "seed", "update", "episode", "epoch", "global_step", "lr_start", "lr_end", "kl",
     "action_std", "entropy", "actor_loss", "value_loss", "clip_fraction", "explained_variance",
 )  # fmt: skip
+# Where a checkpoint's robots are, as `repro inspect` plays them: one row per (checkpoint, actions, robot_seed,
+# pose). robot_seed: the start-pose seed the robot played from; actions: `ACTIONS`; pose_steps: the steps the robot
+# spent in the pose in the episode's second half; final: its last step is in that pose. An inspection replaces the
+# rows of an earlier one of the same checkpoint and actions.
+POSES_FILE = "poses.csv"
+POSE_COLUMNS = ("experiment", "preset", "seed", "checkpoint", "actions", "robot_seed", "pose", "pose_steps", "final")
+# Same names and order as repro.rewards.poses.POSE_NAMES, for the same reason as SKILL_ORDER.
+POSE_ORDER = ("supine", "on_the_side", "prone", "hands_and_knees", "sitting", "kneeling_upright", "squatting",
+              "standing")  # fmt: skip
+ACTIONS = ("sampled", "mean")  # the policy's sampled actions (as in training) or its mean
 EPISODE_KEY = ("episode", "robot", "skill")
 EPOCH_KEY = ("episode", "epoch", "skill")
 DIAGNOSTIC_KEY = ("update",)
+POSE_KEY = ("checkpoint", "actions", "robot_seed", "pose")
 
 RUN_STATUSES = ("running", "finished", "failed", "interrupted")  # interrupted: stopped by SIGINT/SIGTERM
 # Keys every run.json carries; values may be null while unknown (e.g. wall_time of a run that just started).
@@ -91,7 +103,9 @@ REWARD_MAX = 1.0
 REWARD_SLACK = 1e-6
 
 _RUN_FOLDER = re.compile(r"^(?P<preset>[A-Za-z0-9_.-]+?)-seed(?P<seed>\d+)$")
-_INT_COLUMNS = ("seed", "episode", "robot", "epoch", "global_step", "update")
+_INT_COLUMNS = ("seed", "episode", "robot", "epoch", "global_step", "update", "robot_seed", "pose_steps")
+_BOOL_COLUMNS = ("passed", "final")
+_CHOICES = {"skill": SKILL_ORDER, "pose": POSE_ORDER, "actions": ACTIONS}
 _FLOAT_COLUMNS = ("max_reward", "q1", "median", "q3", "max")
 _NULLABLE_INT_COLUMNS = ("first_pass_step",)  # empty: never
 # Other float columns: (lowest, highest, may be empty). A gated reward sums the terms of every edge into a skill,
@@ -140,6 +154,7 @@ class Results:
         root: The folder the results were loaded from.
         diagnostics: Rows of every diagnostics.csv, columns `DIAGNOSTIC_COLUMNS` (none for deployment runs).
         legacy_runs: Runs whose episodes.csv predates `EPISODE_GATED_COLUMNS` (those read as NaN / <NA>).
+        poses: Rows of every poses.csv, columns `POSE_COLUMNS` (only runs someone inspected have any).
     """
 
     episodes: pd.DataFrame
@@ -148,6 +163,7 @@ class Results:
     root: Path | None = None
     diagnostics: pd.DataFrame = field(default_factory=lambda: empty_frame(DIAGNOSTIC_COLUMNS))
     legacy_runs: frozenset[RunKey] = frozenset()
+    poses: pd.DataFrame = field(default_factory=lambda: empty_frame(POSE_COLUMNS))
 
     @property
     def experiments(self) -> tuple[str, ...]:
@@ -176,7 +192,8 @@ class Results:
             and (seed is None or k.seed == seed)
         }
         legacy = frozenset(k for k in self.legacy_runs if k in runs)
-        return Results(keep(self.episodes), keep(self.epochs), runs, self.root, keep(self.diagnostics), legacy)
+        return Results(keep(self.episodes), keep(self.epochs), runs, self.root, keep(self.diagnostics), legacy,
+                       keep(self.poses))
 
 
 def run_dir(results_dir: str | os.PathLike, experiment: str, preset: str, seed: int) -> Path:
@@ -371,6 +388,30 @@ class RunWriter:
         return len(frame)
 
 
+def record_poses(run_folder: str | os.PathLike, rows: pd.DataFrame | Sequence[Mapping[str, Any]]) -> Path:
+    """Write one inspection's rows (`POSE_COLUMNS`, one checkpoint and actions) into a run folder's poses.csv,
+    replacing an earlier inspection of the same checkpoint and actions and keeping every other; atomic.
+
+    Raises:
+        ResultsError: The rows do not follow the schema, belong to another run or mix inspections.
+    """
+    run_folder = Path(run_folder)
+    key, path = parse_run_folder(run_folder), run_folder / POSES_FILE
+    frame = _coerce(pd.DataFrame(list(rows) if not isinstance(rows, pd.DataFrame) else rows, columns=POSE_COLUMNS),
+                    POSE_COLUMNS, path, first_line=None)  # fmt: skip
+    _check_identity(frame, key, path)
+    inspections = frame[["checkpoint", "actions"]].drop_duplicates()
+    if len(inspections) != 1:
+        raise ResultsError(f"{path}: one inspection (one checkpoint and actions) at a time, got {len(inspections)}")
+    checkpoint, actions = inspections.iloc[0]
+    earlier = _read_table(path, POSE_COLUMNS, drop_partial_tail=False)
+    kept = earlier[(earlier["checkpoint"] != checkpoint) | (earlier["actions"] != actions)]
+    combined = pd.concat([kept, frame], ignore_index=True) if not kept.empty else frame
+    _check_unique(combined, POSE_KEY, path)
+    _atomic_write(path, _to_csv(combined, POSE_COLUMNS, header=True))
+    return path
+
+
 def read_run(run_folder: str | os.PathLike) -> dict[str, Any]:
     """Return a run folder's run.json, validated.
 
@@ -440,7 +481,7 @@ def load_run_folder(
     by a write in progress is ignored. A missing CSV has no rows (deployment runs have no diagnostics.csv).
 
     Returns:
-        The run's key, its metadata, its rows by file name (episodes.csv, epochs.csv, diagnostics.csv) and
+        The run's key, its metadata, its rows by file name (episodes.csv, epochs.csv, diagnostics.csv, poses.csv) and
         whether its episodes.csv is in the legacy format (without `EPISODE_GATED_COLUMNS`).
 
     Raises:
@@ -455,6 +496,7 @@ def load_run_folder(
         (EPISODES_FILE, EPISODE_COLUMNS, EPISODE_KEY),
         (EPOCHS_FILE, EPOCH_COLUMNS, EPOCH_KEY),
         (DIAGNOSTICS_FILE, DIAGNOSTIC_COLUMNS, DIAGNOSTIC_KEY),
+        (POSES_FILE, POSE_COLUMNS, POSE_KEY),
     ):
         frame = _read_table(run_folder / name, columns, drop_partial_tail=running, optional=_optional(columns))
         _check_identity(frame, key, run_folder / name)
@@ -492,7 +534,7 @@ def load_results(results_dir: str | os.PathLike, experiments: Iterable[str] | No
     wanted = None if experiments is None else set(experiments)
     runs: dict[RunKey, dict[str, Any]] = {}
     legacy = set()
-    frames: dict[str, list[pd.DataFrame]] = {EPISODES_FILE: [], EPOCHS_FILE: [], DIAGNOSTICS_FILE: []}
+    frames: dict[str, list[pd.DataFrame]] = {EPISODES_FILE: [], EPOCHS_FILE: [], DIAGNOSTICS_FILE: [], POSES_FILE: []}
     for experiment_dir in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
         if wanted is not None and experiment_dir.name not in wanted:
             continue
@@ -507,7 +549,8 @@ def load_results(results_dir: str | os.PathLike, experiments: Iterable[str] | No
     episodes = _concat(frames[EPISODES_FILE], EPISODE_COLUMNS, [*run_order, "episode", "robot", "skill"])
     epochs = _concat(frames[EPOCHS_FILE], EPOCH_COLUMNS, [*run_order, "episode", "epoch", "skill"])
     diagnostics = _concat(frames[DIAGNOSTICS_FILE], DIAGNOSTIC_COLUMNS, [*run_order, "update"])
-    return Results(episodes, epochs, runs, root, diagnostics, frozenset(legacy))
+    poses = _concat(frames[POSES_FILE], POSE_COLUMNS, [*run_order, *POSE_KEY])
+    return Results(episodes, epochs, runs, root, diagnostics, frozenset(legacy), poses)
 
 
 def validate(results_dir: str | os.PathLike, experiments: Iterable[str] | None = None) -> Results:
@@ -535,7 +578,7 @@ def _typed(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
             out[column] = frame[column].astype("Int64")
         elif column in _FLOAT_COLUMNS or column in _BOUNDED_COLUMNS:
             out[column] = frame[column].astype(np.float64)
-        elif column == "passed":
+        elif column in _BOOL_COLUMNS:
             out[column] = frame[column].astype(bool)
         else:
             out[column] = frame[column].astype(str)
@@ -650,7 +693,7 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
                 allowed = f"a finite number in [{low}, {high}]" + (" or empty" if nullable else "")
                 raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), f"must be {allowed}")
             out[column] = numbers
-        elif column == "passed":
+        elif column in _BOOL_COLUMNS:
             text = values.map(lambda v: str(v).strip().lower())
             bad = ~text.isin(_TRUE + _FALSE)
             if bad.any():
@@ -658,10 +701,10 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
             out[column] = text.isin(_TRUE).astype(bool)
         else:
             out[column] = values.astype(str)
-    if "skill" in out.columns:
-        bad_skill = ~out["skill"].isin(SKILL_ORDER)
-        if bad_skill.any():
-            raise fail("skill", int(np.flatnonzero(bad_skill.to_numpy())[0]), f"must be one of {list(SKILL_ORDER)}")
+    for column in out.columns.intersection(list(_CHOICES)):
+        bad = ~out[column].isin(_CHOICES[column])
+        if bad.any():
+            raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), f"must be one of {list(_CHOICES[column])}")
     if "median" in out.columns:
         order = (out["q1"] <= out["median"]) & (out["median"] <= out["q3"]) & (out["q3"] <= out["max"])
         if not order.all():
@@ -689,9 +732,8 @@ def _check_identity(frame: pd.DataFrame, key: RunKey, path: Path) -> None:
         bad = frame[name] != getattr(key, name)
         if bad.any():
             row = int(np.flatnonzero(bad.to_numpy())[0])
-            raise ResultsError(
-                f"{path}: row {row}: {name} is {frame[name].iloc[row]!r} but this run is {getattr(key, name)!r}"
-            )
+            value = frame[name].tolist()[row]  # a Python value: the message shows 3, not np.int64(3)
+            raise ResultsError(f"{path}: row {row}: {name} is {value!r} but this run is {getattr(key, name)!r}")
 
 
 def _check_unique(frame: pd.DataFrame, key: tuple, path: Path) -> None:

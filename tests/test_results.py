@@ -19,11 +19,14 @@ from repro.results import (
     EPISODE_COLUMNS,
     EPOCH_COLUMNS,
     LEGACY_EPISODE_COLUMNS,
+    POSE_COLUMNS,
+    POSE_ORDER,
     SKILL_ORDER,
     ResultsError,
     RunKey,
     RunWriter,
     load_results,
+    record_poses,
     validate,
 )
 
@@ -346,6 +349,53 @@ def test_skill_order_matches_reward_module():
     """SKILL_ORDER repeats repro.rewards.skills.SKILL_NAMES (checked once the reward module exists)."""
     skills = pytest.importorskip("repro.rewards.skills")
     assert SKILL_ORDER == tuple(skills.SKILL_NAMES)
+
+
+def test_pose_order_matches_reward_module():
+    """POSE_ORDER repeats repro.rewards.poses.POSE_NAMES."""
+    poses = pytest.importorskip("repro.rewards.poses")
+    assert POSE_ORDER == tuple(poses.POSE_NAMES)
+
+
+def pose_rows(checkpoint: str, steps: dict[str, int], robots: int = 2, actions: str = "sampled") -> list[dict]:
+    """One inspection: every robot spends `steps` in each named pose and ends in the last of them."""
+    return [{"experiment": "full", "preset": "smoke", "seed": 0, "checkpoint": checkpoint, "actions": actions,
+             "robot_seed": robot, "pose": pose, "pose_steps": steps.get(pose, 0), "final": pose == list(steps)[-1]}
+            for robot in range(robots) for pose in POSE_ORDER]  # fmt: skip
+
+
+def test_an_inspection_replaces_the_same_checkpoints_poses_and_keeps_the_others(writer, tmp_path):
+    """Poses load back typed; inspecting a checkpoint again (same actions) replaces its rows, another checkpoint's
+    or the mean actions' stay, and runs nobody inspected have none."""
+    record_poses(writer.path, pose_rows("episode0001.pth", {"supine": 3, "prone": 5}))
+    record_poses(writer.path, pose_rows("episode0002.pth", {"sitting": 8}))
+    record_poses(writer.path, pose_rows("episode0002.pth", {"sitting": 8}, actions="mean"))
+    record_poses(writer.path, pose_rows("episode0001.pth", {"prone": 1, "hands_and_knees": 7}, robots=3))
+    RunWriter(tmp_path, "full", "smoke", 1).write_run(META)
+    poses = load_results(tmp_path).poses
+    assert tuple(poses.columns) == POSE_COLUMNS and set(poses["seed"]) == {0}
+    first = poses[poses["checkpoint"] == "episode0001.pth"]
+    assert len(first) == 3 * len(POSE_ORDER)  # the second inspection, not both
+    assert first.groupby("pose")["pose_steps"].sum().to_dict() == {p: {"prone": 3, "hands_and_knees": 21}.get(p, 0)
+                                                                   for p in POSE_ORDER}  # fmt: skip
+    assert first.loc[first["final"], "pose"].tolist() == ["hands_and_knees"] * 3
+    assert poses.groupby(["checkpoint", "actions"]).size().to_dict() == {
+        ("episode0001.pth", "sampled"): 24, ("episode0002.pth", "mean"): 16, ("episode0002.pth", "sampled"): 16}
+
+
+@pytest.mark.parametrize("change, problem", [
+    ({"pose": "dancing"}, "'pose' must be one of"), ({"actions": "greedy"}, "'actions' must be one of"),
+    ({"pose_steps": -1}, "'pose_steps' must be a non-negative integer"), ({"seed": 3}, "seed is 3 but this run is 0"),
+    ({"checkpoint": "episode0009.pth"}, "one inspection"), ({"pose": "prone"}, "duplicate row")])  # fmt: skip
+def test_poses_that_break_the_schema_are_refused_and_the_file_kept(writer, change, problem):
+    """A bad pose row is refused, naming the column or the problem, and poses.csv keeps the earlier inspection."""
+    record_poses(writer.path, pose_rows("episode0001.pth", {"prone": 5}))
+    before = (writer.path / "poses.csv").read_text()
+    rows = pose_rows("episode0002.pth", {"prone": 5})
+    rows[1].update(change)
+    with pytest.raises(ResultsError, match=problem):
+        record_poses(writer.path, rows)
+    assert (writer.path / "poses.csv").read_text() == before
 
 
 def test_results_module_is_import_light(modules_loaded_by):

@@ -15,7 +15,7 @@ import torch
 from repro.errors import CheckpointError
 from repro.experiments.presets import PPOSettings, Preset
 from repro.experiments.registry import EXPERIMENTS, Experiment
-from repro.results import ResultsError, read_run
+from repro.results import ResultsError, parse_run_folder, read_run, record_poses
 from repro.rewards.structures import Edge, RewardStructure, make_reward
 
 GIF_EVERY = 6  # control steps between GIF frames (10 frames per simulated second)
@@ -243,8 +243,8 @@ def render_policy(checkpoint: Path, experiment: Experiment, preset: Preset, out_
 
 
 def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, robots: int = 8, seed: int = 0,
-                   steps: int | None = None, stochastic: bool = True,
-                   log: Callable[[str], None] | None = None) -> str:  # fmt: skip
+                   steps: int | None = None, stochastic: bool = True, log: Callable[[str], None] | None = None,
+                   record_in: Path | None = None) -> str:  # fmt: skip
     """Which condition of each skill holds in the states a checkpoint's robots reach (Markdown).
 
     The robots of seeds `seed` .. `seed + robots - 1` each play one episode (sampled actions, as in training, by
@@ -252,7 +252,9 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
     read. The table gives, per skill, the median best reward, how many robots pass, and the median of each term
     there: the lowest term is what keeps the skill from passing. A second table says where the robots are: the
     share of robot-steps in each named pose in the episode's second half, and how many robots end in each. A last
-    line counts the restarts of robots that stood still (reset in place, as in training).
+    line counts the restarts of robots that stood still (reset in place, as in training). With `record_in` (the
+    checkpoint's own run folder) the poses of a whole episode are also written to its poses.csv
+    (`repro.results.record_poses`), where the claims table reads them.
     """
     from repro.rewards.poses import POSE_NAMES
 
@@ -285,6 +287,14 @@ def inspect_policy(checkpoint: Path, experiment: Experiment, preset: Preset, rob
         restarted, restarts = sum(bool(p.restarts) for p in played), sum(len(p.restarts) for p in played)
         lines += ["", f"Restarted after standing still for {plan.env.stagnation_steps} steps (reset in place, as in "
                       f"training): {restarted}/{robots} robots, {restarts} restarts in all."]  # fmt: skip
-    actions = "sampled actions" if stochastic else "mean actions"
+    mode = "sampled" if stochastic else "mean"
+    if record_in is not None and steps != plan.episode_steps:  # the claims read the second half of an episode
+        lines += ["", f"Poses not recorded: {steps} steps is not the run's episode of {plan.episode_steps}."]
+    elif record_in is not None:
+        key = parse_run_folder(record_in)
+        rows = [{"experiment": key.experiment, "preset": key.preset, "seed": key.seed, "checkpoint": checkpoint.name,
+                 "actions": mode, "robot_seed": p.seed, "pose": pose, "pose_steps": p.poses.get(pose, 0),
+                 "final": p.final_pose == pose} for p in played for pose in POSE_NAMES]  # fmt: skip
+        lines += ["", f"Poses recorded in {record_poses(record_in, rows)}."]
     title = f"{experiment.name}, checkpoint {checkpoint}, {robots} robots (seeds {seed}-{seed + robots - 1})"
-    return "\n".join([f"{title}, {actions}, {steps} steps:", "", *lines, ""])
+    return "\n".join([f"{title}, {mode} actions, {steps} steps:", "", *lines, ""])

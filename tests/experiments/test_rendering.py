@@ -96,6 +96,32 @@ def test_inspect_reads_each_skills_terms_at_its_best_step(trained):
     assert sum(int(row.split(" | ")[2].split("/")[0]) for row in poses) == 2  # every robot ends in one pose
 
 
+def test_inspect_records_a_whole_episodes_poses_in_the_checkpoints_own_run(trained, capsys):
+    """`repro inspect` of a run's checkpoint writes where each robot was into the run's poses.csv, as the markdown
+    says; a part of an episode, or the checkpoint played as another experiment, is not recorded."""
+    from repro.cli import main
+    from repro.results import load_results
+
+    plan, checkpoint = trained
+    poses_file = plan.path / "poses.csv"
+    assert main(["inspect", "--checkpoint", str(checkpoint), "--robots", "2", "--steps", "10"]) == 0
+    assert "Poses not recorded: 10 steps" in capsys.readouterr().out and not poses_file.exists()
+    assert main(["inspect", "--checkpoint", str(checkpoint), "--robots", "2"]) == 0
+    out = capsys.readouterr().out
+    assert f"Poses recorded in {poses_file}" in out
+    poses = load_results(plan.results_dir).poses
+    assert set(poses["robot_seed"]) == {0, 1} and set(poses["actions"]) == {"sampled"}
+    assert set(poses["checkpoint"]) == {checkpoint.name} and len(poses) == 2 * len(POSE_NAMES)
+    halves = poses.groupby("robot_seed")["pose_steps"].sum()
+    assert (halves == PRESET.episode_steps - PRESET.episode_steps // 2).all()
+    assert poses.groupby("robot_seed")["final"].sum().tolist() == [1, 1]
+    for pose in poses.loc[poses["final"], "pose"]:  # the table's "robots ending in it" column says the same
+        assert f"| {pose.replace('_', ' ')} | " in out
+    recorded = poses_file.read_text()
+    assert main(["inspect", "--checkpoint", str(checkpoint), "--robots", "1", "--experiment", "single"]) == 0
+    assert "Poses recorded" not in capsys.readouterr().out and poses_file.read_text() == recorded
+
+
 def test_a_robot_that_stands_still_is_restarted_and_plays_to_the_end_as_in_training(trained):
     """Training's vector env resets a stagnant robot in place and keeps it in the episode window; a played robot
     does the same, so inspect and render see the window episodes.csv's maxima are over (here: still at every step)."""
