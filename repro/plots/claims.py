@@ -4,12 +4,13 @@ number with its spread across seeds and a verdict (`claims.md`, written by `repr
 Every number is read from episodes.csv: pass fractions (robots whose maximum raw reward reached the passing score,
 the `passed` column) in each seed's last episode, the episode in which the median robot first passes a skill, and
 deployment reward ratios. A claim about learning is only called reproduced where the run beats its untrained floor.
-A claim that names a pose the results do not record (sitting, a gorilla-like motion) is checked on what they do
-record (the skills never passed); the pose itself is for the filmstrip (`repro render`).
+A claim that names a pose (sitting, prone, a gorilla-like motion) is checked on the skills never passed; its "why"
+adds where `repro inspect` found the robots of each seed's latest inspected policy (poses.csv), if anyone ran it.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -110,6 +111,55 @@ def _floor_pass(results: Results, experiment: str, skill: str) -> float | None:
     return float(passed[skill]) if skill in passed.index else None
 
 
+@dataclass(frozen=True)
+class Inspected:
+    """One seed's newest inspected policy (sampled actions, as in training): its episode, robots and the share of
+    their steps in each pose over the episode's second half."""
+
+    episode: int
+    robots: int
+    shares: pd.Series  # by pose name
+
+
+def _inspected(results: Results, experiment: str) -> dict[int, Inspected]:
+    rows = results.select(experiment=experiment).poses
+    out = {}
+    for seed, of_seed in rows[rows["actions"] == "sampled"].groupby("seed"):
+        checkpoint = of_seed["checkpoint"].max()  # episodeNNNN.pth: the newest sorts last
+        newest = of_seed[of_seed["checkpoint"] == checkpoint]
+        steps = newest.groupby("pose")["pose_steps"].sum()
+        episode = int(re.sub(r"\D", "", checkpoint) or 0)
+        out[int(seed)] = Inspected(episode, newest["robot_seed"].nunique(), steps / max(int(steps.sum()), 1))
+    return out
+
+
+def _where(results: Results, experiment: str, pose: str | None) -> str:
+    """Where `repro inspect` found `experiment`'s robots, per seed: the share of the second half in `pose` (and
+    full's, for contrast) and in the most common pose; or that nobody inspected them."""
+    seeds = _inspected(results, experiment)
+    if not seeds:
+        return "where its robots are is not recorded yet (`repro inspect` of its final policies records it)"
+
+    def name(p: str) -> str:
+        return p.replace("_", " ")
+
+    def shares_of(found: dict[int, Inspected], p: str) -> str:
+        return "/".join(f"{found[s].shares.get(p, 0.0):.0%}" for s in sorted(found))
+
+    parts = [f"{name(pose)} {shares_of(seeds, pose)}"] if pose else []
+    if any(i.shares.idxmax() != pose for i in seeds.values()):
+        parts.append("most often " + "/".join(f"{name(seeds[s].shares.idxmax())} {seeds[s].shares.max():.0%}"
+                                              for s in sorted(seeds)))  # fmt: skip
+    context = [f"{'seed' if len(seeds) == 1 else 'seeds'} {'/'.join(map(str, sorted(seeds)))}"]
+    full = _inspected(results, REFERENCE_EXPERIMENT) if pose else {}
+    if full:
+        context.append(f"full: {name(pose)} {shares_of(full, pose)}")
+    episodes = "/".join(str(e) for e in sorted({i.episode for i in seeds.values()}))
+    robots = min(i.robots for i in seeds.values())
+    context.append(f"`repro inspect` of the episode-{episodes} policies, {robots} robots each")
+    return f"{', '.join(parts)} of the episode's second half ({'; '.join(context)})"
+
+
 def _missing(results: Results, *experiments: str) -> Finding | None:
     absent = [e for e in experiments if not _seeds(results, e)]
     if absent:
@@ -165,9 +215,9 @@ def acquisition(skill: str) -> Claim:
                  + (" (walking refined over episodes 15-53)" if skill == "walk" else ""), check)  # fmt: skip
 
 
-def never_stands(experiment: str, paper: str, pose: str) -> Claim:
-    """The claim that `experiment` gets stuck in `pose` instead of standing: its median robot never stands while
-    full's does."""
+def never_stands(experiment: str, paper: str, pose: str | None) -> Claim:
+    """The claim that `experiment` gets stuck (in `repro.rewards.poses`' `pose`, if it names one) instead of
+    standing: its median robot never stands while full's does."""
 
     def check(results: Results) -> Finding:
         missing = _missing(results, experiment, REFERENCE_EXPERIMENT)
@@ -175,7 +225,7 @@ def never_stands(experiment: str, paper: str, pose: str) -> Claim:
             return missing
         stands = _median_passes(results, experiment, "stand")
         ours = f"stand {_spread(_last_pass(results, experiment, 'stand'))} pass in the last episode"
-        note = f"; the {pose} itself is not in the results: see its filmstrip (`repro render`)"
+        note = "; " + _where(results, experiment, pose)
         if any(stands):
             return Finding(ours, CONTRADICTED, f"its median robot stands in {sum(stands)} seed(s)")
         if not any(_median_passes(results, REFERENCE_EXPERIMENT, "stand")):
@@ -197,9 +247,10 @@ def stuck_prone(results: Results) -> Finding:
         return Finding(ours, CONTRADICTED, f"its median robot kneels in {sum(kneels)} seed(s)")
     if not all(rolls):
         return Finding(ours, NOT_AT_SCALE, "its median robot does not even reach prone in every seed")
+    where = "; " + _where(results, "tree", "prone")
     if not any(_median_passes(results, REFERENCE_EXPERIMENT, "kneel")):
-        return Finding(ours, NOT_AT_SCALE, "full stops at prone too, so the contrast is not shown")
-    return Finding(ours, REPRODUCED, "prone and no further, while full kneels")
+        return Finding(ours, NOT_AT_SCALE, "full stops at prone too, so the contrast is not shown" + where)
+    return Finding(ours, REPRODUCED, "prone and no further, while full kneels" + where)
 
 
 def below_full(experiment: str, skills: tuple[str, ...], paper: str) -> Claim:
@@ -280,10 +331,10 @@ def deployment_keeps(experiment: str, paper_ratios: dict[str, float | None], pap
 CLAIMS: tuple[Claim, ...] = (
     *(acquisition(skill) for skill in SKILL_ORDER),
     never_stands("single", "a single reward gets stuck at a local maximum, \"ending up in a seated position\"",
-                 "seated pose"),
+                 "sitting"),
     never_stands("sum", "summed rewards are exploited: \"learning to sit and swing its legs to slide forward\"",
-                 "sliding seated pose"),
-    never_stands("linear", "a linear chain: \"the robot only learned a gorilla-like motion\"", "gorilla-like motion"),
+                 "sitting"),
+    never_stands("linear", "a linear chain: \"the robot only learned a gorilla-like motion\"", None),  # no pose name
     Claim("tree", "a tree: \"the robot remained stuck at the prone pose\"", _unless_unfinished("tree", stuck_prone)),
     below_full("no-ego", ("roll_over", "kneel"),
                "world frame: \"most agents had difficulty rolling over and subsequently transitioned into a "

@@ -7,7 +7,7 @@ import pytest
 
 from repro.cli import main
 from repro.plots import claims
-from repro.results import SKILL_ORDER, RunWriter, load_results
+from repro.results import POSE_ORDER, SKILL_ORDER, RunWriter, load_results, record_poses
 
 ROBOTS = 4
 PASSING = 0.9  # the max reward of a robot that passed; one that did not gets FAILING
@@ -108,6 +108,45 @@ def test_no_cpg_and_single_are_checked_against_how_far_full_gets(tmp_path):
     assert no_cpg.ours == "median robot passes: roll over, kneel, crouch (1 seed)"
     assert finding(tmp_path, "single").verdict == claims.CONTRADICTED  # its median robot stands
     assert finding(tmp_path, "sum").verdict == claims.OPEN  # no run
+
+
+def inspect(root, experiment, seed, steps, checkpoint="episode0003.pth", actions="sampled", robots=2):
+    """An inspection of the run's `checkpoint` whose robots each spend `steps[pose]` of the second half in a pose."""
+    ending = max(steps, key=steps.get)
+    record_poses(root / experiment / f"cpu-seed{seed}", [
+        {"experiment": experiment, "preset": "cpu", "seed": seed, "checkpoint": checkpoint, "actions": actions,
+         "robot_seed": robot, "pose": pose, "pose_steps": steps.get(pose, 0), "final": pose == ending}
+        for robot in range(robots) for pose in POSE_ORDER])  # fmt: skip
+
+
+def test_a_claimed_pose_shows_where_inspect_found_the_robots_of_each_seeds_newest_policy(tmp_path):
+    """The pose claims cite poses.csv: per seed, the share of the second half in the named pose and in the most
+    common one, full's share for contrast, of the newest checkpoint inspected with sampled actions; without an
+    inspection they say it is not recorded. The verdict still rests on the skills passed."""
+    write_run(tmp_path, "full", 0, {"roll_over": 4, "kneel": 4})
+    for seed in (0, 1):
+        write_run(tmp_path, "single", seed, {"roll_over": 4})
+    write_run(tmp_path, "tree", 0, {"roll_over": 4})
+    write_run(tmp_path, "linear", 0, {"roll_over": 4})
+    inspect(tmp_path, "linear", 0, {"hands_and_knees": 10, "prone": 30})  # a gorilla-like motion has no pose name
+    assert finding(tmp_path, "linear").why.endswith("; most often prone 75% of the episode's second half (seed 0; "
+                                                    "`repro inspect` of the episode-3 policies, 2 robots each)")
+    assert "not recorded yet" in finding(tmp_path, "single").why
+    inspect(tmp_path, "single", 0, {"prone": 30, "sitting": 10}, checkpoint="episode0002.pth")  # older: ignored
+    inspect(tmp_path, "single", 0, {"prone": 10, "sitting": 30})
+    inspect(tmp_path, "single", 0, {"standing": 40}, actions="mean")  # not as in training: ignored
+    inspect(tmp_path, "single", 1, {"supine": 24, "sitting": 16, "prone": 0})
+    inspect(tmp_path, "full", 0, {"hands_and_knees": 36, "sitting": 4}, robots=3)
+    single = finding(tmp_path, "single")
+    assert single.verdict == claims.NOT_AT_SCALE
+    assert single.why.endswith("sitting 75%/40%, most often sitting 75%/supine 60% of the episode's second half "
+                               "(seeds 0/1; full: sitting 10%; `repro inspect` of the episode-3 policies, 2 robots "
+                               "each)")  # fmt: skip
+    inspect(tmp_path, "tree", 0, {"prone": 39, "on_the_side": 1})
+    tree = finding(tmp_path, "tree")
+    assert tree.verdict == claims.REPRODUCED  # the contrast is full's kneel; the poses are evidence
+    assert tree.why.endswith("; prone 98% of the episode's second half (seed 0; full: prone 0%; `repro inspect` of "
+                             "the episode-3 policies, 2 robots each)")  # the most common pose is the named one
 
 
 def test_deployment_ratios_need_a_control_that_stands(tmp_path):
