@@ -10,7 +10,6 @@ adds where `repro inspect` found the robots of each seed's latest inspected poli
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -19,7 +18,7 @@ import pandas as pd
 
 from repro.experiments.registry import EXPERIMENTS, campaign_seeds
 from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, stats
-from repro.results import SKILL_ORDER, Results
+from repro.results import POSE_ORDER, SKILL_ORDER, Results
 
 REPRODUCED = "reproduced"
 NOT_AT_SCALE = "not reproduced at this scale"
@@ -111,52 +110,31 @@ def _floor_pass(results: Results, experiment: str, skill: str) -> float | None:
     return float(passed[skill]) if skill in passed.index else None
 
 
-@dataclass(frozen=True)
-class Inspected:
-    """One seed's newest inspected policy (sampled actions, as in training): its episode, robots and the share of
-    their steps in each pose over the episode's second half."""
-
-    episode: int
-    robots: int
-    shares: pd.Series  # by pose name
-
-
-def _inspected(results: Results, experiment: str) -> dict[int, Inspected]:
-    rows = results.select(experiment=experiment).poses
-    out = {}
-    for seed, of_seed in rows[rows["actions"] == "sampled"].groupby("seed"):
-        checkpoint = of_seed["checkpoint"].max()  # episodeNNNN.pth: the newest sorts last
-        newest = of_seed[of_seed["checkpoint"] == checkpoint]
-        steps = newest.groupby("pose")["pose_steps"].sum()
-        episode = int(re.sub(r"\D", "", checkpoint) or 0)
-        out[int(seed)] = Inspected(episode, newest["robot_seed"].nunique(), steps / max(int(steps.sum()), 1))
-    return out
-
-
 def _where(results: Results, experiment: str, pose: str | None) -> str:
-    """Where `repro inspect` found `experiment`'s robots, per seed: the share of the second half in `pose` (and
-    full's, for contrast) and in the most common pose; or that nobody inspected them."""
-    seeds = _inspected(results, experiment)
-    if not seeds:
+    """Where `repro inspect` found `experiment`'s robots, per seed (`stats.newest_poses`): the share of the second
+    half in `pose` (and full's, for contrast) and in the most common pose; or that nobody inspected them."""
+    found = stats.newest_poses(results.select(experiment=experiment).poses)
+    if found.empty:
         return "where its robots are is not recorded yet (`repro inspect` of its final policies records it)"
 
     def name(p: str) -> str:
         return p.replace("_", " ")
 
-    def shares_of(found: dict[int, Inspected], p: str) -> str:
-        return "/".join(f"{found[s].shares.get(p, 0.0):.0%}" for s in sorted(found))
+    def shares(rows: pd.DataFrame) -> pd.DataFrame:  # seeds x every pose
+        table = rows.pivot_table(index="seed", columns="pose", values="share", fill_value=0.0)
+        return table.reindex(columns=list(POSE_ORDER), fill_value=0.0)
 
-    parts = [f"{name(pose)} {shares_of(seeds, pose)}"] if pose else []
-    if any(i.shares.idxmax() != pose for i in seeds.values()):
-        parts.append("most often " + "/".join(f"{name(seeds[s].shares.idxmax())} {seeds[s].shares.max():.0%}"
-                                              for s in sorted(seeds)))  # fmt: skip
-    context = [f"{'seed' if len(seeds) == 1 else 'seeds'} {'/'.join(map(str, sorted(seeds)))}"]
-    full = _inspected(results, REFERENCE_EXPERIMENT) if pose else {}
-    if full:
-        context.append(f"full: {name(pose)} {shares_of(full, pose)}")
-    episodes = "/".join(str(e) for e in sorted({i.episode for i in seeds.values()}))
-    robots = min(i.robots for i in seeds.values())
-    context.append(f"`repro inspect` of the episode-{episodes} policies, {robots} robots each")
+    share = shares(found)
+    top = share.idxmax(axis=1)
+    parts = [f"{name(pose)} {'/'.join(f'{v:.0%}' for v in share[pose])}"] if pose else []
+    if (top != pose).any():
+        parts.append("most often " + "/".join(f"{name(top[s])} {share.loc[s, top[s]]:.0%}" for s in share.index))
+    context = [f"{'seed' if len(share) == 1 else 'seeds'} {'/'.join(map(str, share.index))}"]
+    full = stats.newest_poses(results.select(experiment=REFERENCE_EXPERIMENT).poses) if pose else pd.DataFrame()
+    if not full.empty:
+        context.append(f"full: {name(pose)} {'/'.join(f'{v:.0%}' for v in shares(full)[pose])}")
+    episodes = "/".join(map(str, sorted(set(found["episode"]))))
+    context.append(f"`repro inspect` of the episode-{episodes} policies, {found['robots'].min()} robots each")
     return f"{', '.join(parts)} of the episode's second half ({'; '.join(context)})"
 
 

@@ -37,7 +37,7 @@ from repro.plots import (
 from repro.plots.claims import claims_markdown
 from repro.plots.episodes import write_episode_tables
 from repro.plots.forks import write_forks
-from repro.results import SKILL_ORDER, Results, ResultsError, RunKey, load_results
+from repro.results import POSE_ORDER, SKILL_ORDER, Results, ResultsError, RunKey, load_results
 
 # Presets in the order figures prefer them when results hold several (the largest-scale one first).
 FIRST_EPISODES = 10  # panel (c) shows the first 10 episodes, as the paper does
@@ -69,6 +69,7 @@ ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
 PASS_TIMES_FILE = "pass_times.md"
 CLAIMS_FILE = "claims.md"
+POSES_FILE = "poses.md"
 DIAGNOSTICS_FILE = "diagnostics_{experiment}_seed{seed}.png"
 
 UNTRAINED = floor_experiment(REFERENCE_EXPERIMENT)  # the method's floor: the initial policy played with no updates
@@ -730,6 +731,11 @@ def main(
     if not results.episodes.empty:
         tables = ((SUCCESS_FILE, success_markdown(results)), (PASS_TIMES_FILE, pass_times_markdown(results)),
                   (CLAIMS_FILE, claims_markdown(results, seeds)))
+        if not results.poses.empty:
+            tables += ((POSES_FILE, poses_markdown(results)),)
+        else:
+            log(f"skipped {POSES_FILE}: no policy inspected at preset {chosen!r} (`repro inspect` records where its "
+                "robots are)")  # fmt: skip
         for name, text in tables:
             path = out / name
             path.write_text(text, encoding="utf-8")
@@ -745,6 +751,39 @@ def main(
         log(f"old episodes.csv (no gated rewards or pass steps; re-run to get them): {stale}")
     written += _diagrams(out, log)
     return written
+
+
+def poses_markdown(results: Results) -> str:
+    """Where the robots of each inspected run are (Markdown, `stats.newest_poses`): per experiment and seed, the
+    share of the second half of an episode in each pose and the robots ending in it, for the run's newest policy
+    `repro inspect` played with sampled actions."""
+    found = stats.newest_poses(results.poses)
+    share = found.pivot_table(index=["experiment", "seed"], columns="pose", values="share", fill_value=0.0)
+    ending = found.pivot_table(index=["experiment", "seed"], columns="pose", values="ending", fill_value=0)
+    played = found.groupby(["experiment", "seed"])[["episode", "robots"]].first()
+    header = ["experiment", "seed", "policy", "robots", *(p.replace("_", " ") for p in POSE_ORDER)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name in _experiment_order(found["experiment"]):
+        for seed in sorted(found.loc[found["experiment"] == name, "seed"].unique()):
+            key = (name, seed)
+            shares, ends = share.loc[key], ending.loc[key]
+            cells = [f"{shares.get(p, 0.0):.0%} ({int(ends.get(p, 0))})" if shares.get(p, 0.0) or ends.get(p, 0)
+                     else "-" for p in POSE_ORDER]  # fmt: skip
+            lines.append(f"| {name} | {seed} | episode {played.loc[key, 'episode']} | {played.loc[key, 'robots']} | "
+                         + " | ".join(cells) + " |")  # fmt: skip
+    return "\n".join([
+        "# Where the robots are",
+        "",
+        "Each inspected run's newest policy, played by `repro inspect` (sampled actions, as in training). Runs: "
+        f"{stats.scale_label({k: m for k, m in results.runs.items() if (k.experiment, k.seed) in share.index})}.",
+        "",
+        *lines,
+        "",
+        "Each cell: the share of the robots' steps in the pose over the second half of an episode (after the clamp "
+        "ramp), then (in brackets) the robots whose last step is in it; \"-\": neither. Robot N starts from the "
+        "pose of training's robot N in its first episode (`repro.rewards.poses` names the poses).",
+        "",
+    ])  # fmt: skip
 
 
 def _try(draw: Callable[[], None], name: str, log: Callable[[str], None]) -> None:

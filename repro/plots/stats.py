@@ -300,6 +300,20 @@ def deployment_ratio(reference: pd.DataFrame, deployed: pd.DataFrame) -> pd.Data
     return out
 
 
+def newest_poses(poses: pd.DataFrame) -> pd.DataFrame:
+    """Where each run's robots are, from poses.csv rows (`repro.results.POSE_COLUMNS`): per (experiment, seed) its
+    newest checkpoint inspected with sampled actions (as in training), one row per pose with `share` (of the robots'
+    steps in the episode's second half), `ending` (robots whose last step is in it), `robots` and `episode` (the
+    checkpoint's)."""
+    rows = poses.loc[poses["actions"] == "sampled"]
+    rows = rows.loc[rows["checkpoint"] == rows.groupby(["experiment", "seed"])["checkpoint"].transform("max")]
+    out = rows.groupby(["experiment", "seed", "checkpoint", "pose"], as_index=False).agg(
+        steps=("pose_steps", "sum"), ending=("final", "sum"), robots=("robot_seed", "nunique"))
+    out["share"] = out["steps"] / out.groupby(["experiment", "seed"])["steps"].transform("sum").clip(lower=1)
+    out["episode"] = out["checkpoint"].str.extract(r"(\d+)", expand=False).fillna("0").astype(int)
+    return out
+
+
 LEGACY_ROBOT = "icub-v2_7"  # runs whose run.json predates the robot choice used V2_7
 
 

@@ -11,7 +11,7 @@ from matplotlib.axes import Axes
 from results_fixture import FIXTURE_EPISODES, FIXTURE_EPOCHS, FIXTURE_ROBOTS, fake_run
 
 from repro.plots import figures
-from repro.results import SKILL_ORDER, ResultsError, RunWriter, load_results
+from repro.results import POSE_ORDER, SKILL_ORDER, ResultsError, RunWriter, load_results, record_poses
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -94,6 +94,7 @@ def test_main_writes_every_figure_it_has_data_for(results_dir, tmp_path):
         assert path.exists() and path.stat().st_size > 0
         if path.suffix == ".png":
             assert path.read_bytes()[:8] == PNG_MAGIC
+    assert any("skipped poses.md: no policy inspected" in m for m in messages)  # the fixture inspected none
     for missing in ("sum", "tree", "no-ego", "no-clamp"):
         assert any(f"training_{missing}.png" in m for m in messages)
         assert not (tmp_path / "figures" / f"training_{missing}.png").exists()
@@ -245,6 +246,31 @@ def test_tables_and_titles_count_only_seeds_with_a_recorded_episode(tmp_path):
         assert robots_row(table).endswith("| 6 robots (2 seeds) |"), robots_row(table)
     title = figures.training_figure(load_results(tmp_path), "full").get_suptitle()
     assert ", seeds 0,1 " in title and "no complete episode" not in title, title
+
+
+def test_poses_table_shows_each_inspected_runs_newest_policy(tmp_path):
+    """figures/poses.md has a row per inspected run (its newest checkpoint played with sampled actions): the share
+    of the second half in each pose with the robots ending in it; a run nobody inspected has none."""
+    rng = np.random.default_rng(5)
+    for experiment, seed in (("full", 0), ("single", 0), ("single", 1)):
+        fake_run(RunWriter(tmp_path, experiment, "smoke", seed), rng, episodes=2, robots=3, epochs=4)
+
+    def inspection(experiment, seed, checkpoint, steps, actions="sampled"):  # two robots, ending in the first pose
+        record_poses(tmp_path / experiment / f"smoke-seed{seed}", [
+            {"experiment": experiment, "preset": "smoke", "seed": seed, "checkpoint": checkpoint, "actions": actions,
+             "robot_seed": robot, "pose": pose, "pose_steps": steps.get(pose, 0), "final": pose == next(iter(steps))}
+            for robot in (seed, seed + 1) for pose in POSE_ORDER])  # fmt: skip
+
+    inspection("single", 1, "episode0001.pth", {"prone": 9, "sitting": 3})
+    inspection("single", 1, "episode0002.pth", {"sitting": 9, "supine": 3})
+    inspection("single", 1, "episode0002.pth", {"standing": 12}, actions="mean")
+    inspection("full", 0, "episode0002.pth", {"hands_and_knees": 12})
+    written = figures.main(tmp_path, tmp_path / "figures", log=lambda message: None)
+    table = (tmp_path / "figures" / "poses.md").read_text()
+    assert tmp_path / "figures" / "poses.md" in written
+    rows = [line for line in table.splitlines() if line.startswith("| full |") or line.startswith("| single |")]
+    assert rows == ["| full | 0 | episode 2 | 2 | - | - | - | 100% (2) | - | - | - | - |",
+                    "| single | 1 | episode 2 | 2 | 25% (0) | - | - | - | 75% (2) | - | - | - |"]  # fmt: skip
 
 
 def test_pass_times_give_the_torque_the_clamp_allowed_at_each_first_pass(tmp_path):
