@@ -129,10 +129,14 @@ def _where(results: Results, experiment: str, pose: str | None) -> str:
     parts = [f"{name(pose)} {'/'.join(f'{v:.0%}' for v in share[pose])}"] if pose else []
     if (top != pose).any():
         parts.append("most often " + "/".join(f"{name(top[s])} {share.loc[s, top[s]]:.0%}" for s in share.index))
-    context = [f"{'seed' if len(share) == 1 else 'seeds'} {'/'.join(map(str, share.index))}"]
+    def seeds(table: pd.DataFrame) -> str:
+        return f"{'seed' if len(table) == 1 else 'seeds'} {'/'.join(map(str, table.index))}"
+
+    context = [seeds(share)]
     full = stats.newest_poses(results.select(experiment=REFERENCE_EXPERIMENT).poses) if pose else pd.DataFrame()
     if not full.empty:
-        context.append(f"full: {name(pose)} {'/'.join(f'{v:.0%}' for v in shares(full)[pose])}")
+        full_share = shares(full)
+        context.append(f"full's {seeds(full_share)}: {name(pose)} {'/'.join(f'{v:.0%}' for v in full_share[pose])}")
     episodes = "/".join(map(str, sorted(set(found["episode"]))))
     context.append(f"`repro inspect` of the episode-{episodes} policies, {found['robots'].min()} robots each")
     return f"{', '.join(parts)} of the episode's second half ({'; '.join(context)})"

@@ -140,13 +140,13 @@ def test_a_claimed_pose_shows_where_inspect_found_the_robots_of_each_seeds_newes
     single = finding(tmp_path, "single")
     assert single.verdict == claims.NOT_AT_SCALE
     assert single.why.endswith("sitting 75%/40%, most often sitting 75%/supine 60% of the episode's second half "
-                               "(seeds 0/1; full: sitting 10%; `repro inspect` of the episode-3 policies, 2 robots "
-                               "each)")  # fmt: skip
+                               "(seeds 0/1; full's seed 0: sitting 10%; `repro inspect` of the episode-3 policies, "
+                               "2 robots each)")  # fmt: skip
     inspect(tmp_path, "tree", 0, {"prone": 39, "on_the_side": 1})
     tree = finding(tmp_path, "tree")
     assert tree.verdict == claims.REPRODUCED  # the contrast is full's kneel; the poses are evidence
-    assert tree.why.endswith("; prone 98% of the episode's second half (seed 0; full: prone 0%; `repro inspect` of "
-                             "the episode-3 policies, 2 robots each)")  # the most common pose is the named one
+    assert tree.why.endswith("; prone 98% of the episode's second half (seed 0; full's seed 0: prone 0%; `repro "
+                             "inspect` of the episode-3 policies, 2 robots each)")  # prone is the most common
 
 
 def test_deployment_ratios_need_a_control_that_stands(tmp_path):
