@@ -29,6 +29,9 @@ DEFAULT_RESULTS = "results"
 # (torch, rl_games, the network) ~400 MB plus its rollout buffers, ~4 KB per robot-step of one epoch.
 WORKER_MB, ROBOT_MB, LEARNER_MB, ROLLOUT_KB_PER_STEP = 50, 31, 400, 4
 MEMORY_FRACTION = 0.9  # of the memory available now
+# `repro status` estimates from the finished runs made on this CPU model once there are this many (one run's speed
+# says as much about what shared its cores as about the machine), else from every finished run.
+SAME_CPU_RUNS = 3
 
 
 class Parser(argparse.ArgumentParser):
@@ -303,6 +306,7 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
         estimate = f"{left} episodes ({robot_steps:,} robot-steps) left"
         cpu = cpuinfo("model name")
         here = [speed for speed, made_on in speeds if cpu and made_on == cpu]  # machines differ about 2x in speed
+        here = here if len(here) >= SAME_CPU_RUNS else []
         if speeds:
             chosen = here or [speed for speed, _ in speeds]
             speed = statistics.median(chosen)

@@ -200,12 +200,18 @@ def test_status_estimates_the_time_left_from_finished_training_runs(tmp_path):
     assert cli.campaign_status(tmp_path, "smoke", seeds=1)[-1] == (
         f"{left} episodes ({left * 4 * 64:,} robot-steps) left: about {minutes:.0f} minutes at 200 robot-steps/s, "
         "the median speed of the 3 finished training runs here (on the machines that made them)")
-    # Once a finished run was made on this machine's CPU, the estimate is at its speed alone.
+    # Once SAME_CPU_RUNS finished runs were made on this machine's CPU, the estimate is at their speeds alone.
     here = cpuinfo("model name")
-    RunWriter(tmp_path, "no-ego", "smoke", 0).write_run(
-        STATUS_META | {"status": "finished", "steps_per_second": 150.0, "machine": {"cpu": here}})
-    left -= 2
+    for name, speed in (("no-ego", 150.0), ("no-cpg", 120.0), ("no-clamp", 180.0)):
+        RunWriter(tmp_path, name, "smoke", 0).write_run(
+            STATUS_META | {"status": "finished", "steps_per_second": speed, "machine": {"cpu": here}})
+        left -= 2
+        if name == "no-ego":  # one run here is too few: every finished run's median, (150 + 200) / 2
+            assert cli.campaign_status(tmp_path, "smoke", seeds=1)[-1].endswith(
+                "at 175 robot-steps/s, the median speed of the 4 finished training runs here (on the machines that "
+                "made them)")  # fmt: skip
+    assert cli.SAME_CPU_RUNS == 3
     minutes = left * 4 * 64 / 150 / 60
     assert cli.campaign_status(tmp_path, "smoke", seeds=1)[-1] == (
         f"{left} episodes ({left * 4 * 64:,} robot-steps) left: about {minutes:.0f} minutes at 150 robot-steps/s, "
-        f"the median speed of the 1 finished training run on this machine's CPU ({here})")
+        f"the median speed of the 3 finished training runs on this machine's CPU ({here})")
