@@ -18,7 +18,7 @@ import pandas as pd
 
 from repro.experiments.registry import EXPERIMENTS, campaign_seeds
 from repro.plots import DEPLOY_CONTROL, REFERENCE_EXPERIMENT, SKILL_LABELS, stats
-from repro.results import POSE_ORDER, SKILL_ORDER, Results
+from repro.results import SKILL_ORDER, Results
 
 REPRODUCED = "reproduced"
 NOT_AT_SCALE = "not reproduced at this scale"
@@ -121,8 +121,7 @@ def _where(results: Results, experiment: str, pose: str | None) -> str:
         return p.replace("_", " ")
 
     def shares(rows: pd.DataFrame) -> pd.DataFrame:  # seeds x every pose
-        table = rows.pivot_table(index="seed", columns="pose", values="share", fill_value=0.0)
-        return table.reindex(columns=list(POSE_ORDER), fill_value=0.0)
+        return stats.pose_table(rows).droplevel("experiment")
 
     share = shares(found)
     top = share.idxmax(axis=1)

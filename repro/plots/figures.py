@@ -758,8 +758,7 @@ def poses_markdown(results: Results) -> str:
     share of the second half of an episode in each pose and the robots ending in it, for the run's newest policy
     `repro inspect` played with sampled actions."""
     found = stats.newest_poses(results.poses)
-    share = found.pivot_table(index=["experiment", "seed"], columns="pose", values="share", fill_value=0.0)
-    ending = found.pivot_table(index=["experiment", "seed"], columns="pose", values="ending", fill_value=0)
+    share, ending = stats.pose_table(found), stats.pose_table(found, "ending")
     played = found.groupby(["experiment", "seed"])[["episode", "robots"]].first()
     header = ["experiment", "seed", "policy", "robots", *(p.replace("_", " ") for p in POSE_ORDER)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -767,8 +766,7 @@ def poses_markdown(results: Results) -> str:
         for seed in sorted(found.loc[found["experiment"] == name, "seed"].unique()):
             key = (name, seed)
             shares, ends = share.loc[key], ending.loc[key]
-            cells = [f"{shares.get(p, 0.0):.0%} ({int(ends.get(p, 0))})" if shares.get(p, 0.0) or ends.get(p, 0)
-                     else "-" for p in POSE_ORDER]  # fmt: skip
+            cells = [f"{shares[p]:.0%} ({int(ends[p])})" if shares[p] or ends[p] else "-" for p in POSE_ORDER]
             lines.append(f"| {name} | {seed} | episode {played.loc[key, 'episode']} | {played.loc[key, 'robots']} | "
                          + " | ".join(cells) + " |")  # fmt: skip
     return "\n".join([

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from repro.plots import floor_experiment
-from repro.results import QUARTILES, SKILL_ORDER, Results, RunKey
+from repro.results import POSE_ORDER, QUARTILES, SKILL_ORDER, Results, RunKey
 
 # A skill counts as acquired in an episode when at least this fraction of robots passed it (the median robot).
 MEDIAN_ROBOT_FRACTION = 0.5
@@ -312,6 +312,12 @@ def newest_poses(poses: pd.DataFrame) -> pd.DataFrame:
     out["share"] = out["steps"] / out.groupby(["experiment", "seed"])["steps"].transform("sum").clip(lower=1)
     out["episode"] = out["checkpoint"].str.extract(r"(\d+)", expand=False).fillna("0").astype(int)
     return out
+
+
+def pose_table(found: pd.DataFrame, value: str = "share") -> pd.DataFrame:
+    """`newest_poses` rows as (experiment, seed) x every pose of `POSE_ORDER` (0 where a pose has no row)."""
+    table = found.pivot_table(index=["experiment", "seed"], columns="pose", values=value, fill_value=0)
+    return table.reindex(columns=list(POSE_ORDER), fill_value=0)
 
 
 LEGACY_ROBOT = "icub-v2_7"  # runs whose run.json predates the robot choice used V2_7
