@@ -772,6 +772,12 @@ def _to_csv(frame: pd.DataFrame, columns: tuple[str, ...], header: bool) -> str:
     return frame.loc[:, list(columns)].to_csv(index=False, header=header, lineterminator="\n", float_format=None)
 
 
+def _mode_of_new_files() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def _atomic_write(path: Path, text: str) -> None:
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -779,6 +785,7 @@ def _atomic_write(path: Path, text: str) -> None:
             out.write(text)
             out.flush()
             os.fsync(out.fileno())
+        os.chmod(temporary, _mode_of_new_files())  # mkstemp makes 0600; the CSVs beside it follow the umask
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):

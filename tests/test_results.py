@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
+import stat
 import subprocess
 import sys
 import textwrap
@@ -234,6 +236,17 @@ def test_run_json_is_replaced_atomically(writer, monkeypatch):
     assert sorted(p.name for p in writer.path.iterdir()) == ["run.json"]
     writer.update_run(status="finished", wall_time=3.0)
     assert writer.read_run()["status"] == "finished" and writer.read_run()["wall_time"] == 3.0
+
+
+def test_atomic_files_follow_the_umask_like_the_csvs(writer):
+    """run.json is readable by the group and others as episodes.csv is, not the 0600 of a temporary file."""
+    write_episodes(writer, range(1))
+    old = os.umask(0o022)
+    try:
+        writer.update_run(status="finished", wall_time=3.0)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(writer.run_path.stat().st_mode) == 0o644
 
 
 def test_run_json_rejects_unserialisable_and_invalid(writer):
