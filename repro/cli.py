@@ -380,7 +380,8 @@ def cmd_figures(args) -> int:
 
 
 def _checkpoint_run(args, command: str) -> tuple:
-    """(experiment, preset, seed) to play `args.checkpoint` in: its run folder's, overridden by the flags."""
+    """(experiment, preset, seed) to play `args.checkpoint` in (its run folder's, overridden by the flags), and
+    whether that is how its own run trained it."""
     from repro.experiments.rendering import check_checkpoint, run_of_checkpoint
 
     checkpoint = Path(args.checkpoint)
@@ -392,13 +393,14 @@ def _checkpoint_run(args, command: str) -> tuple:
     experiment, preset, seed = found or (EXPERIMENTS["full"], PRESETS[DEFAULT_PRESET], 0)
     experiment = EXPERIMENTS[args.experiment] if args.experiment else experiment
     preset = PRESETS[args.preset] if args.preset else preset
-    return experiment, preset, seed if args.seed is None else args.seed
+    as_trained = found is not None and found[:2] == (experiment, preset)
+    return experiment, preset, seed if args.seed is None else args.seed, as_trained
 
 
 def cmd_render(args) -> int:
     from repro.experiments.rendering import render_policy
 
-    experiment, preset, seed = _checkpoint_run(args, "render")
+    experiment, preset, seed, _ = _checkpoint_run(args, "render")
     for path in render_policy(Path(args.checkpoint), experiment, preset, Path(args.out), steps=args.steps, seed=seed,
                               stochastic=args.stochastic, best_of=args.best_of):  # fmt: skip
         print(path)
@@ -406,12 +408,11 @@ def cmd_render(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from repro.experiments.rendering import inspect_policy, run_of_checkpoint
+    from repro.experiments.rendering import inspect_policy
 
     checkpoint = Path(args.checkpoint)
-    experiment, preset, seed = _checkpoint_run(args, "inspect")
-    own = run_of_checkpoint(checkpoint)  # poses are recorded only in the run that made the checkpoint, as it ran
-    record_in = checkpoint.parent.parent if own and own[:2] == (experiment, preset) else None
+    experiment, preset, seed, as_trained = _checkpoint_run(args, "inspect")
+    record_in = checkpoint.parent.parent if as_trained else None  # poses belong to the run that made the checkpoint
     print(inspect_policy(checkpoint, experiment, preset, robots=args.robots, seed=seed, steps=args.steps,
                          stochastic=not args.mean_actions, log=lambda line: print(line, file=sys.stderr),
                          record_in=record_in))  # fmt: skip
