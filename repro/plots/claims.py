@@ -224,11 +224,11 @@ def stuck_prone(results: Results) -> Finding:
     rolls, kneels = _median_passes(results, "tree", "roll_over"), _median_passes(results, "tree", "kneel")
     ours = (f"roll over {_spread(_last_pass(results, 'tree', 'roll_over'))}, "
             f"kneel {_spread(_last_pass(results, 'tree', 'kneel'))} pass")  # fmt: skip
+    where = "; " + _where(results, "tree", "prone")
     if any(kneels):
-        return Finding(ours, CONTRADICTED, f"its median robot kneels in {sum(kneels)} seed(s)")
+        return Finding(ours, CONTRADICTED, f"its median robot kneels in {sum(kneels)} seed(s)" + where)
     if not all(rolls):
         return Finding(ours, NOT_AT_SCALE, "its median robot does not even reach prone in every seed")
-    where = "; " + _where(results, "tree", "prone")
     if not any(_median_passes(results, REFERENCE_EXPERIMENT, "kneel")):
         return Finding(ours, NOT_AT_SCALE, "full stops at prone too, so the contrast is not shown" + where)
     return Finding(ours, REPRODUCED, "prone and no further, while full kneels" + where)
