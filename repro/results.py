@@ -28,7 +28,7 @@ import io
 import json
 import os
 import re
-import tempfile
+import secrets
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -772,22 +772,16 @@ def _to_csv(frame: pd.DataFrame, columns: tuple[str, ...], header: bool) -> str:
     return frame.loc[:, list(columns)].to_csv(index=False, header=header, lineterminator="\n", float_format=None)
 
 
-def _mode_of_new_files() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
 def _atomic_write(path: Path, text: str) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # A fresh name opened exclusively, not mkstemp: its 0600 would make run.json private where the CSVs follow
+    # the umask.
+    temporary = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
     try:
-        with os.fdopen(handle, "w", encoding="utf-8", newline="") as out:
+        with open(temporary, "x", encoding="utf-8", newline="") as out:
             out.write(text)
             out.flush()
             os.fsync(out.fileno())
-        os.chmod(temporary, _mode_of_new_files())  # mkstemp makes 0600; the CSVs beside it follow the umask
         os.replace(temporary, path)
     except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
+        temporary.unlink(missing_ok=True)
         raise
