@@ -246,7 +246,8 @@ def test_atomic_files_follow_the_umask_like_the_csvs(writer):
         writer.update_run(status="finished", wall_time=3.0)
     finally:
         os.umask(old)
-    assert stat.S_IMODE(writer.run_path.stat().st_mode) == 0o644
+    modes = {stat.S_IMODE(p.stat().st_mode) for p in (writer.run_path, writer.episodes_path)}
+    assert modes == {0o644}
 
 
 def test_run_json_rejects_unserialisable_and_invalid(writer):

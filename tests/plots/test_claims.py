@@ -75,8 +75,8 @@ def test_tree_stuck_at_prone_needs_full_to_kneel(tmp_path, tree, full, verdict):
     write_run(tmp_path, "tree", 0, tree)
     write_run(tmp_path, "full", 0, full)
     assert finding(tmp_path, "tree").verdict == verdict
-    inspect(tmp_path, "tree", 0, {"hands_and_knees": 30, "prone": 10})
     if verdict == claims.CONTRADICTED:  # past prone: where the robots are says how far
+        inspect(tmp_path, "tree", 0, {"hands_and_knees": 30, "prone": 10})
         assert finding(tmp_path, "tree").why == (
             "its median robot kneels in 1 seed(s); prone 25%, most often hands and knees 75% of the episode's "
             "second half (seed 0; `repro inspect` of the episode-3 policies, 2 robots each)")
