@@ -276,9 +276,7 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
         if not (folder / "run.json").is_file():
             state = "not started"
             if preset in PRESETS:
-                from repro.experiments.plan import RunPlan
-
-                left += RunPlan(experiment, PRESETS[preset], seed).episodes
+                left += experiment.episodes_at(PRESETS[preset])
         else:
             started += 1
             try:

@@ -776,8 +776,9 @@ def _atomic_write(path: Path, text: str) -> None:
     # A fresh name opened exclusively, not mkstemp: its 0600 would make run.json private where the CSVs follow
     # the umask.
     temporary = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    out = open(temporary, "x", encoding="utf-8", newline="")  # a name another writer holds raises, untouched
     try:
-        with open(temporary, "x", encoding="utf-8", newline="") as out:
+        with out:
             out.write(text)
             out.flush()
             os.fsync(out.fileno())

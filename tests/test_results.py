@@ -250,6 +250,18 @@ def test_atomic_files_follow_the_umask_like_the_csvs(writer):
     assert modes == {0o644}
 
 
+def test_a_taken_temporary_name_is_left_to_its_writer(writer, monkeypatch):
+    """If run.json's temporary name is already taken (another writer), the write fails and leaves that file and
+    run.json as they were."""
+    before = writer.run_path.read_text()
+    monkeypatch.setattr(schema.secrets, "token_hex", lambda nbytes: "cafe")
+    taken = writer.path / f".run.json.{os.getpid()}.cafe.tmp"
+    taken.write_text("another writer's")
+    with pytest.raises(FileExistsError):
+        writer.update_run(status="finished", wall_time=3.0)
+    assert taken.read_text() == "another writer's" and writer.run_path.read_text() == before
+
+
 def test_run_json_rejects_unserialisable_and_invalid(writer):
     """run.json refuses values JSON cannot hold, unknown statuses and missing keys, keeping the old file."""
     before = writer.run_path.read_text()

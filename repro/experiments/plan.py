@@ -28,7 +28,6 @@ from repro.rewards.structures import RewardStructure, as_structure
 
 CHECKPOINTS = "checkpoints"
 DEPLOYMENT_SEED_OFFSET = 10_000  # a deployment test's robots start from other poses than its policy trained on
-FLOOR_EPISODES = 2  # without updates every episode plays the same policy: more episodes only repeat the floor
 
 
 def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
@@ -85,13 +84,7 @@ class RunPlan:
 
     @property
     def episodes(self) -> int:
-        """Episode windows the run records: a deployment test plays `eval_episodes`, an experiment without updates
-        (an untrained floor) at most `FLOOR_EPISODES`, training trains `episodes`."""
-        if self.experiment.is_deployment:
-            return self.preset.eval_episodes
-        if not self.experiment.updates:
-            return min(self.preset.episodes, FLOOR_EPISODES)
-        return self.preset.episodes
+        return self.experiment.episodes_at(self.preset)
 
     @property
     def max_epochs(self) -> int:

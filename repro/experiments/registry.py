@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 from repro.rewards.structures import DEFAULT_STRUCTURE, RewardStructure
 
+FLOOR_EPISODES = 2  # without updates every episode plays the same policy: more episodes only repeat the floor
+
 
 @dataclass(frozen=True)
 class Experiment:
@@ -33,6 +35,15 @@ class Experiment:
     @property
     def is_deployment(self) -> bool:
         return self.evaluates is not None
+
+    def episodes_at(self, preset) -> int:
+        """Episode windows a run at `preset` records: a deployment test plays `eval_episodes`, an experiment
+        without updates (an untrained floor) at most `FLOOR_EPISODES`, training trains `episodes`."""
+        if self.is_deployment:
+            return preset.eval_episodes
+        if not self.updates:
+            return min(preset.episodes, FLOOR_EPISODES)
+        return preset.episodes
 
 
 class Registry(dict):

@@ -441,11 +441,21 @@ def skill_acquisition_markdown(results: Results) -> str:
     names = [n for n in TRAINING if n in set(results.episodes["experiment"])]
     episodes = results.episodes.loc[results.episodes["experiment"].isin(names)]
     table = stats.first_passing_episode(episodes)
+    # Pooling can hide a seed that learns alone (or one that never does), so each seed is shown beside the pool.
+    per_seed = {n: [stats.first_passing_episode(rows) for _, rows in
+                    episodes.loc[episodes["experiment"] == n].groupby("seed")] for n in names}  # fmt: skip
+
+    def cell(frame: pd.DataFrame, skill: str, name: str) -> str:
+        return "never" if pd.isna(frame.loc[skill, name]) else str(int(frame.loc[skill, name]) + 1)
+
     header = ["skill", "paper (full)", *names]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for skill in SKILL_ORDER:
         cells = [SKILL_LABELS[skill], PAPER_ACQUISITION[skill]]
-        cells += ["never" if pd.isna(table.loc[skill, n]) else str(int(table.loc[skill, n]) + 1) for n in names]
+        for n in names:
+            seeds = per_seed[n]
+            alone = " [" + ", ".join(cell(t, skill, n) for t in seeds) + "]" if len(seeds) > 1 else ""
+            cells.append(cell(table, skill, n) + alone)
         lines.append("| " + " | ".join(cells) + " |")
     recorded = [str(int(episodes.loc[episodes["experiment"] == n, "episode"].max()) + 1) for n in names]
     lines.append("| episodes recorded | " + " | ".join([str(PAPER_EPISODES), *recorded]) + " |")
@@ -466,7 +476,8 @@ def skill_acquisition_markdown(results: Results) -> str:
             *lines,
             "",
             "A skill is passed in an episode when at least half of the robots (all seeds pooled) reached its passing "
-            "score (the `passed` column of episodes.csv, with the run's own reward structure's scores). Episodes are "
+            "score (the `passed` column of episodes.csv, with the run's own reward structure's scores); in brackets, "
+            "each seed alone, in increasing seed order. Episodes are "
             "counted from 1 as the paper counts them (\"2\" = the second episode; episodes.csv numbers them from 0); "
             "the paper's column quotes its text (\"learn to roll over in only two episodes, kneel in four, crouch "
             'and crawl in five, stand in ten, and refine its walking skill during episodes 15 to 53"). "never": not '

@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
-from repro.experiments.plan import FLOOR_EPISODES, RunPlan
+from repro.experiments.plan import RunPlan
 from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_preset
-from repro.experiments.registry import EXPERIMENTS, Experiment, Registry, campaign
+from repro.experiments.registry import EXPERIMENTS, FLOOR_EPISODES, Experiment, Registry, campaign
 from repro.experiments.training import rl_games_params
 from repro.machine import cpuinfo
 
@@ -179,6 +179,18 @@ def test_status_lists_every_campaign_run(tmp_path):
     # full's last episode, 7 ablations and 2 floors of 2 episodes, 3 deployment tests of 1; no speed measured yet
     assert lines[-1] == f"22 episodes ({22 * 4 * 64:,} robot-steps) left"
     assert any("presets with runs: smoke" in line for line in cli.campaign_status(tmp_path, "cpu"))
+
+
+def test_status_loads_no_simulator(tmp_path):
+    """`repro status` reads results and the registry only: pybullet (whose import prints a banner on stdout) is not
+    loaded, so the status lines are all its output."""
+    code = ("import sys\nfrom repro import cli\n"
+            f"lines = cli.campaign_status({str(tmp_path)!r}, 'cpu')\n"
+            "print('pybullet' in sys.modules, lines[-1].split()[0])")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    # episodes left: full 3 seeds x 20, 7 ablations x 2 seeds x 20, 2 floors x 2 x 2, 3 deployment tests x 3 x 1
+    assert done.stdout.split() == ["False", str(3 * 20 + 7 * 2 * 20 + 2 * 2 * 2 + 3 * 3 * 1)]
 
 
 def test_status_estimates_the_time_left_from_finished_training_runs(tmp_path):

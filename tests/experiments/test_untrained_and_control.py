@@ -157,7 +157,7 @@ def test_a_run_that_finished_short_of_its_plan_deploys_its_final_policy(runs, tm
 def test_an_untrained_floor_stops_after_floor_episodes_at_any_preset(tmp_path):
     """Without updates every episode repeats the same policy, so a floor plays at most FLOOR_EPISODES of a longer
     preset (same preset, same folder as every experiment beside it) and finishes there; training plays them all."""
-    from repro.experiments.plan import FLOOR_EPISODES
+    from repro.experiments.registry import FLOOR_EPISODES
 
     longer = dataclasses.replace(SMOKE, episodes=FLOOR_EPISODES + 1)
     floor = RunPlan(EXPERIMENTS["untrained"], longer, 0, tmp_path)

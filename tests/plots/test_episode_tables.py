@@ -5,7 +5,7 @@ from __future__ import annotations
 from results_fixture import write_level_run
 
 from repro.plots.episodes import episode_table_markdown
-from repro.plots.figures import main
+from repro.plots.figures import main, skill_acquisition_markdown
 from repro.results import SKILL_ORDER, RunKey, load_results
 
 
@@ -35,3 +35,14 @@ def test_figures_write_a_table_for_training_runs_but_not_floors_or_deployments(t
     written = main(results_dir, out, preset="cpu", log=lambda message: None)
     assert [p.name for p in written if p.name.startswith("episodes_")] == ["episodes_full_seed0.md"]
     assert "| 2 | 0.33 | " in (out / "episodes_full_seed0.md").read_text()
+
+
+def test_skill_acquisition_shows_each_seed_beside_the_pool(tmp_path):
+    """Seed 1's 4 robots pass roll-over from the first episode, seed 0's never: pooled, half the 8 robots pass
+    (episode 1); each seed alone reads never and 1. A single-seed experiment has no brackets."""
+    write_run(tmp_path, "tree", range(2), lambda e: 0.5, seed=0)
+    write_run(tmp_path, "tree", range(2), lambda e: 0.5, passing_robots=4, seed=1)
+    write_run(tmp_path, "full", range(2), lambda e: 0.5, passing_robots=4)
+    rows = {line.split(" | ")[0]: line for line in skill_acquisition_markdown(load_results(tmp_path)).splitlines()}
+    assert rows["| roll over"] == "| roll over | 2 | 1 | 1 [never, 1] |"
+    assert rows["| kneel"] == "| kneel | 4 | never | never [never, never] |"
