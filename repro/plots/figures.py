@@ -453,9 +453,8 @@ def skill_acquisition_markdown(results: Results) -> str:
     for skill in SKILL_ORDER:
         cells = [SKILL_LABELS[skill], PAPER_ACQUISITION[skill]]
         for n in names:
-            seeds = per_seed[n]
-            alone = " [" + ", ".join(cell(t, skill, n) for t in seeds) + "]" if len(seeds) > 1 else ""
-            cells.append(cell(table, skill, n) + alone)
+            pooled, alone = cell(table, skill, n), [cell(t, skill, n) for t in per_seed[n]]
+            cells.append(pooled if set(alone) == {pooled} else f"{pooled} [{', '.join(alone)}]")
         lines.append("| " + " | ".join(cells) + " |")
     recorded = [str(int(episodes.loc[episodes["experiment"] == n, "episode"].max()) + 1) for n in names]
     lines.append("| episodes recorded | " + " | ".join([str(PAPER_EPISODES), *recorded]) + " |")
@@ -477,7 +476,7 @@ def skill_acquisition_markdown(results: Results) -> str:
             "",
             "A skill is passed in an episode when at least half of the robots (all seeds pooled) reached its passing "
             "score (the `passed` column of episodes.csv, with the run's own reward structure's scores); in brackets, "
-            "each seed alone, in increasing seed order. Episodes are "
+            "where the seeds differ, each seed alone in increasing seed order. Episodes are "
             "counted from 1 as the paper counts them (\"2\" = the second episode; episodes.csv numbers them from 0); "
             "the paper's column quotes its text (\"learn to roll over in only two episodes, kneel in four, crouch "
             'and crawl in five, stand in ten, and refine its walking skill during episodes 15 to 53"). "never": not '

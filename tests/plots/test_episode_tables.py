@@ -39,10 +39,10 @@ def test_figures_write_a_table_for_training_runs_but_not_floors_or_deployments(t
 
 def test_skill_acquisition_shows_each_seed_beside_the_pool(tmp_path):
     """Seed 1's 4 robots pass roll-over from the first episode, seed 0's never: pooled, half the 8 robots pass
-    (episode 1); each seed alone reads never and 1. A single-seed experiment has no brackets."""
+    (episode 1); each seed alone reads never and 1. Where the seeds agree with the pool, no brackets."""
     write_run(tmp_path, "tree", range(2), lambda e: 0.5, seed=0)
     write_run(tmp_path, "tree", range(2), lambda e: 0.5, passing_robots=4, seed=1)
     write_run(tmp_path, "full", range(2), lambda e: 0.5, passing_robots=4)
     rows = {line.split(" | ")[0]: line for line in skill_acquisition_markdown(load_results(tmp_path)).splitlines()}
     assert rows["| roll over"] == "| roll over | 2 | 1 | 1 [never, 1] |"
-    assert rows["| kneel"] == "| kneel | 4 | never | never [never, never] |"
+    assert rows["| kneel"] == "| kneel | 4 | never | never |"
