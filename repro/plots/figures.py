@@ -64,6 +64,7 @@ PAPER_DEPLOY_RATIOS = {"deploy-no-clamp": {"walk": 0.90, "stand": 0.83}}
 
 TRAINING_FILE = "training_{experiment}.png"
 ABLATION_FILE = "ablation_structures.png"
+AGAINST_FULL_FILE = "against_full_{experiment}.png"
 DEPLOYMENT_FILE = "deployment.png"
 ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
@@ -333,6 +334,16 @@ def training_figure(results: Results, experiment: str) -> Figure:
     return fig
 
 
+def _skill_comparisons(quartiles: pd.DataFrame) -> tuple[Figure, list[Axes]]:
+    """One `plot_skill_comparison` panel per skill, on shared axes."""
+    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.8), layout="constrained")
+    axes = list(fig.subplots(2, 3, sharex=True, sharey=True).ravel())
+    for ax, skill in zip(axes, SKILL_ORDER, strict=True):
+        plot_skill_comparison(quartiles, ax, skill=skill)
+        ax.label_outer()
+    return fig, axes
+
+
 def ablation_figure(results: Results) -> Figure:
     """Reward-structure ablations (single, sum, linear, tree) against full, one panel per skill, shared axes.
 
@@ -349,11 +360,7 @@ def ablation_figure(results: Results) -> Figure:
     if not set(names) & set(STRUCTURE_ABLATIONS):
         raise ResultsError(f"{results.root}: no complete episodes for any of {list(STRUCTURE_ABLATIONS)}")
     quartiles = stats.episode_quartiles(results.episodes.loc[results.episodes["experiment"].isin(names)])
-    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.8), layout="constrained")
-    axes = fig.subplots(2, 3, sharex=True, sharey=True).ravel()
-    for ax, skill in zip(axes, SKILL_ORDER, strict=True):
-        plot_skill_comparison(quartiles, ax, skill=skill)
-        ax.label_outer()
+    fig, axes = _skill_comparisons(quartiles)
     runs = {k: v for k, v in stats.with_episodes(results).items() if k.experiment in names}
     robots = {n: _robots(results, n) for n in names}
     detail = "; " + ", ".join(f"{n} {r}" for n, r in robots.items()) if len(set(robots.values())) > 1 else ""
@@ -361,6 +368,31 @@ def ablation_figure(results: Results) -> Figure:
         f"Reward structures against the full graph reward: maximum reward per episode\n"
         f"{stats.scale_label(runs)}{detail}; shaded: first to third quartile"
     )
+    _legend(fig, axes[0])
+    return fig
+
+
+def against_full_figure(results: Results, name: str) -> Figure:
+    """A user's own experiment (say, a custom reward graph) against full at the seeds both have: the before and
+    after of a change, one panel per skill, shared axes.
+
+    Raises:
+        ResultsError: `name` and full have no seed in common with complete episodes.
+    """
+    episodes = results.episodes
+    have = [set(episodes.loc[episodes["experiment"] == n, "seed"]) for n in (REFERENCE_EXPERIMENT, name)]
+    common = sorted(have[0] & have[1])
+    if not common:
+        raise ResultsError(f"{results.root}: {name!r} and {REFERENCE_EXPERIMENT!r} have no seed in common with "
+                           "complete episodes")  # fmt: skip
+    rows = episodes.loc[episodes["experiment"].isin([REFERENCE_EXPERIMENT, name]) & episodes["seed"].isin(common)]
+    quartiles = stats.episode_quartiles(rows)
+    fig, axes = _skill_comparisons(quartiles)
+    runs = {k: v for k, v in stats.with_episodes(results).items()
+            if k.experiment in (REFERENCE_EXPERIMENT, name) and k.seed in common}  # fmt: skip
+    seeds = ", ".join(map(str, common))
+    fig.suptitle(f"{name} against {REFERENCE_EXPERIMENT}: maximum reward per episode, seed(s) {seeds} of both\n"
+                 f"{stats.scale_label(runs)}; shaded: first to third quartile")  # fmt: skip
     _legend(fig, axes[0])
     return fig
 
@@ -731,6 +763,9 @@ def main(
         else:
             log(f"skipped {TRAINING_FILE.format(experiment=name)}: no results for {name!r} at preset {chosen!r}")
     _try(lambda: save(ablation_figure(results), ABLATION_FILE), ABLATION_FILE, log)
+    for name in own:
+        drawn = AGAINST_FULL_FILE.format(experiment=name)
+        _try(lambda name=name, drawn=drawn: save(against_full_figure(results, name), drawn), drawn, log)
     _try(lambda: save(deployment_figure(results), DEPLOYMENT_FILE), DEPLOYMENT_FILE, log)
     if set(TRAINING) & set(results.episodes["experiment"]):
         path = out / ACQUISITION_FILE
@@ -836,6 +871,7 @@ def _last_episodes(episodes: pd.DataFrame) -> pd.DataFrame:
 
 __all__: Sequence[str] = [
     "ablation_figure",
+    "against_full_figure",
     "choose_preset",
     "deployment_figure",
     "diagnostics_figure",

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
 from results_fixture import write_level_run
+from test_figures import lines_by_gid
 
 from repro.plots.episodes import episode_table_markdown
-from repro.plots.figures import main, skill_acquisition_markdown
-from repro.results import SKILL_ORDER, RunKey, load_results
+from repro.plots.figures import against_full_figure, main, skill_acquisition_markdown
+from repro.results import SKILL_ORDER, ResultsError, RunKey, load_results
 
 
 def write_run(root, experiment, episodes, reward, passing_robots=0, seed=0):
@@ -46,3 +48,27 @@ def test_skill_acquisition_shows_each_seed_beside_the_pool(tmp_path):
     rows = {line.split(" | ")[0]: line for line in skill_acquisition_markdown(load_results(tmp_path)).splitlines()}
     assert rows["| roll over"] == "| roll over | 2 | 1 | 1 [never, 1] |"
     assert rows["| kneel"] == "| kneel | 4 | never | never |"
+
+
+def test_an_own_experiment_is_drawn_against_full_at_their_common_seeds(tmp_path):
+    """A custom graph's run (seed 1) is drawn against full's seed 1 alone, not full's seeds pooled; with no seed in
+    common there is no figure, and `repro figures` says why."""
+    same, other = tmp_path / "same", tmp_path / "other"
+    write_run(same, "full", range(2), lambda e: 0.1, seed=0)
+    write_run(same, "full", range(2), lambda e: 0.3, seed=1)
+    write_run(same, "full-mine", range(1), lambda e: 0.6, seed=1)
+    fig = against_full_figure(load_results(same), "full-mine")
+    for ax in fig.axes[: len(SKILL_ORDER)]:
+        lines = lines_by_gid(ax)
+        assert list(lines["full"][1]) == pytest.approx([0.33, 0.33])  # median of 4 robots at 0.3 + 0, .02, .04, .06
+        assert list(lines["full-mine"][1]) == pytest.approx([0.63])
+    assert "full-mine against full" in fig.get_suptitle() and "seed(s) 1 of both" in fig.get_suptitle()
+    written = main(same, tmp_path / "figures", preset="cpu", log=lambda message: None)
+    assert tmp_path / "figures" / "against_full_full-mine.png" in written
+    write_run(other, "full", range(1), lambda e: 0.3, seed=0)
+    write_run(other, "full-mine", range(1), lambda e: 0.6, seed=1)
+    with pytest.raises(ResultsError, match="no seed in common"):
+        against_full_figure(load_results(other), "full-mine")
+    logged = []
+    main(other, tmp_path / "figures_other", preset="cpu", log=logged.append)
+    assert any(line.startswith("skipped against_full_full-mine.png: ") for line in logged)
