@@ -473,7 +473,7 @@ def skill_acquisition_markdown(results: Results) -> str:
     names = [n for n in TRAINING if n in set(results.episodes["experiment"])]
     episodes = results.episodes.loc[results.episodes["experiment"].isin(names)]
     table = stats.first_passing_episode(episodes)
-    # Pooling can hide a seed that learns alone (or one that never does), so each seed is shown beside the pool.
+    # Pooling can hide a seed that learns alone (or one that never does): seeds that differ are shown beside it.
     per_seed = {n: [stats.first_passing_episode(rows) for _, rows in
                     episodes.loc[episodes["experiment"] == n].groupby("seed")] for n in names}  # fmt: skip
 
