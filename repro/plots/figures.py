@@ -463,6 +463,7 @@ def skill_acquisition_markdown(results: Results) -> str:
     """The skill-acquisition table (Markdown): the episode the median robot first passes each skill, vs the paper.
 
     Episodes are counted from 1, as the paper counts ("roll over in only two episodes" = by the second episode).
+    A user's own experiments (a custom reward graph) follow the registry's training experiments.
 
     Args:
         results: Results of one preset.
@@ -470,7 +471,9 @@ def skill_acquisition_markdown(results: Results) -> str:
     Returns:
         Markdown text.
     """
-    names = [n for n in TRAINING if n in set(results.episodes["experiment"])]
+    present = set(results.episodes["experiment"])
+    own = sorted(present - set(TRAINING) - set(DEPLOYMENTS))  # a user's own experiments, after the registry's
+    names = [n for n in TRAINING if n in present] + own
     episodes = results.episodes.loc[results.episodes["experiment"].isin(names)]
     table = stats.first_passing_episode(episodes)
     # Pooling can hide a seed that learns alone (or one that never does): seeds that differ are shown beside it.

@@ -51,8 +51,8 @@ def test_skill_acquisition_shows_each_seed_beside_the_pool(tmp_path):
 
 
 def test_an_own_experiment_is_drawn_against_full_at_their_common_seeds(tmp_path):
-    """A custom graph's run (seed 1) is drawn against full's seed 1 alone, not full's seeds pooled; with no seed in
-    common there is no figure, and `repro figures` says why."""
+    """A custom graph's run (seed 1) is drawn against full's seed 1 alone, not full's seeds pooled, and has its
+    column in the acquisition table; with no seed in common there is no figure, and `repro figures` says why."""
     same, other = tmp_path / "same", tmp_path / "other"
     write_run(same, "full", range(2), lambda e: 0.1, seed=0)
     write_run(same, "full", range(2), lambda e: 0.3, seed=1)
@@ -65,6 +65,8 @@ def test_an_own_experiment_is_drawn_against_full_at_their_common_seeds(tmp_path)
     assert "full-mine against full" in fig.get_suptitle() and "seed(s) 1 of both" in fig.get_suptitle()
     written = main(same, tmp_path / "figures", preset="cpu", log=lambda message: None)
     assert tmp_path / "figures" / "against_full_full-mine.png" in written
+    header = (tmp_path / "figures" / "skill_acquisition.md").read_text().splitlines()[4]
+    assert header == "| skill | paper (full) | full | full-mine |"  # the user's experiment after the registry's
     write_run(other, "full", range(1), lambda e: 0.3, seed=0)
     write_run(other, "full-mine", range(1), lambda e: 0.6, seed=1)
     with pytest.raises(ResultsError, match="no seed in common"):
