@@ -17,7 +17,7 @@ from repro.envs.pool import available_cores
 from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
-from repro.experiments.registry import CAMPAIGN_SEEDS, DEFAULT_CAMPAIGN_SEEDS, EXPERIMENTS, campaign
+from repro.experiments.registry import CAMPAIGN_SEEDS, DEFAULT_CAMPAIGN_SEEDS, EXPERIMENTS, Experiment, campaign
 from repro.machine import cpuinfo
 
 if TYPE_CHECKING:
@@ -161,17 +161,22 @@ def _plan(args, name: str):
 
     experiment = EXPERIMENTS[name]
     if getattr(args, "reward_graph", None):
-        from repro.rewards.structures import load_structure
-
         if experiment.is_deployment:
             raise UsageError(f"--reward-graph trains a new policy; {name!r} deploys the trained full policy")
-        try:
-            structure = load_structure(args.reward_graph)
-        except ValueError as error:  # load_structure's way of naming the file and the problem
-            raise ReproError(str(error)) from None
-        experiment = dataclasses.replace(experiment, name=f"{name}-{structure.name}", reward=structure,
-                                         summary=f"{experiment.summary}; reward graph {args.reward_graph}")  # fmt: skip
+        experiment = with_reward_graph(experiment, args.reward_graph)
     return RunPlan(experiment, _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
+
+
+def with_reward_graph(experiment: Experiment, path) -> Experiment:
+    """`experiment` trained with the reward structure in the JSON file `path`, named `<experiment>-<graph name>`."""
+    from repro.rewards.structures import load_structure
+
+    try:
+        structure = load_structure(path)
+    except ValueError as error:  # load_structure's way of naming the file and the problem
+        raise ReproError(str(error)) from None
+    return dataclasses.replace(experiment, name=f"{experiment.name}-{structure.name}", reward=structure,
+                               summary=f"{experiment.summary}; reward graph {path}")  # fmt: skip
 
 
 def _same_command(args, name: str, resume: bool = True) -> str:

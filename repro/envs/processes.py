@@ -157,6 +157,7 @@ class ProcessPool:
                     try:
                         status, payload = self.conns[w].recv()
                     except (EOFError, OSError):
+                        self.processes[w].join(1.0)  # the pipe closes before the exit code is collected
                         self._fail(w, doing, f"{_exit_reason(self.processes[w].exitcode)} while {doing}")
                     if status == "error":
                         self._fail(w, doing, f"raised while {doing}:\n{payload}")

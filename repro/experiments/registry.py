@@ -6,12 +6,8 @@ Import-light: the reward structures' names (numpy, no simulator, no torch), so t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from repro.rewards.structures import DEFAULT_STRUCTURE, RewardStructure
-
-if TYPE_CHECKING:
-    from repro.experiments.presets import Preset
 
 FLOOR_EPISODES = 2  # without updates every episode plays the same policy: more episodes only repeat the floor
 
@@ -40,9 +36,10 @@ class Experiment:
     def is_deployment(self) -> bool:
         return self.evaluates is not None
 
-    def episodes_at(self, preset: Preset) -> int:
-        """Episode windows a run at `preset` records: a deployment test plays `eval_episodes`, an experiment
-        without updates (an untrained floor) at most `FLOOR_EPISODES`, training trains `episodes`."""
+    def episodes_at(self, preset) -> int:
+        """Episode windows a run at `preset` (a `Preset`; presets sit above the registry, so it is not imported)
+        records: a deployment test plays `eval_episodes`, an experiment without updates (an untrained floor) at
+        most `FLOOR_EPISODES`, training trains `episodes`."""
         if self.is_deployment:
             return preset.eval_episodes
         if not self.updates:

@@ -179,6 +179,7 @@ def test_a_run_recorded_before_an_option_existed_matches_only_the_options_old_va
 def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code():
     """The campaign's committed runs stay resumable and reusable: apart from the code version, each run.json's
     fingerprint is what its experiment, the cpu preset and its seed give today."""
+    from repro.cli import with_reward_graph
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
     from repro.experiments.training import run_fingerprint
@@ -186,8 +187,13 @@ def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code()
     paths = sorted((REPO / "results").glob("*/cpu-seed*/run.json"))
     assert paths, "no committed cpu runs"
     for path in paths:
-        meta = json.loads(path.read_text())
-        plan = RunPlan(EXPERIMENTS.get_experiment(path.parts[-3]), CPU, seed=meta["seed"])
+        meta, name = json.loads(path.read_text()), path.parts[-3]
+        if name in EXPERIMENTS:
+            experiment = EXPERIMENTS[name]
+        else:  # a run of `repro run BASE --reward-graph reward_graphs/GRAPH.json`, named BASE-GRAPH
+            base = max((n for n in EXPERIMENTS if name.startswith(f"{n}-")), key=len)
+            experiment = with_reward_graph(EXPERIMENTS[base], REPO / "reward_graphs" / f"{name[len(base) + 1:]}.json")
+        plan = RunPlan(experiment, CPU, seed=meta["seed"])
         runs.check_same_config(meta, run_fingerprint(plan), path.parent, resuming=False)  # raises on a difference
 
 
