@@ -828,8 +828,8 @@ def poses_markdown(results: Results) -> str:
         "Each cell: the share of the robots' steps in the pose over the second half of an episode (after the clamp "
         "ramp), then (in brackets) the robots whose last step is in it; \"-\": neither. Robot N starts from the "
         "pose of training's robot N in its first episode (`repro.rewards.poses` names the poses; \"hands and knees\" "
-        "is the spine off upright with kneel at or above its default passing score in `repro.rewards.skills`, the same for "
-        "every run, whatever passing score the run's own reward structure gives kneel).",
+        "is the spine off upright with kneel at or above its default passing score in `repro.rewards.skills`, the "
+        "same for every run, whatever passing score the run's own reward structure gives kneel).",
         "",
     ])  # fmt: skip
 
