@@ -332,7 +332,8 @@ class RunWriter:
         return tuple(int(e) for e in sorted(frame["episode"].unique()))
 
     def truncate(self, episode: int) -> None:
-        """Drop every row with episode >= `episode` from both CSVs, each file replaced atomically.
+        """Drop every row with episode >= `episode` from the CSVs, and the poses of checkpoints after `episode`'s,
+        each file replaced atomically.
 
         Used by `--resume`: a run restarted from the checkpoint taken at the start of `episode` first removes
         what the killed run wrote for that episode and later, so the resumed run ends with exactly the rows an
@@ -358,6 +359,13 @@ class RunWriter:
             frame = _read_table(path, columns, drop_partial_tail=True, optional=_optional(columns))
             kept = frame.loc[frame["episode"] < int(episode)]
             _atomic_write(path, _to_csv(kept, columns, header=True))
+        poses_path = self.path / POSES_FILE
+        if poses_path.exists():  # inspections of checkpoints past `episode`, which the resumed run makes anew
+            poses = _read_table(poses_path, POSE_COLUMNS, drop_partial_tail=False)
+            made = pd.to_numeric(poses["checkpoint"].str.extract(r"^episode(\d+)\.pth$", expand=False))
+            kept = poses.loc[~(made > int(episode))]
+            if len(kept) < len(poses):
+                _atomic_write(poses_path, _to_csv(kept, POSE_COLUMNS, header=True))
 
     def _append(
         self, path: Path, rows: pd.DataFrame | Sequence[Mapping[str, Any]], columns: tuple[str, ...], key: tuple

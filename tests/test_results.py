@@ -409,6 +409,16 @@ def test_an_inspection_replaces_the_same_checkpoints_poses_and_keeps_the_others(
         ("episode0001.pth", "sampled"): 24, ("episode0002.pth", "mean"): 16, ("episode0002.pth", "sampled"): 16}
 
 
+def test_a_truncating_resume_drops_the_poses_of_the_checkpoints_it_makes_again(writer):
+    """Resuming from the episode-1 checkpoint drops episode 2's inspection (that checkpoint will be made anew) and
+    keeps episode 1's."""
+    record_poses(writer.path, pose_rows("episode0001.pth", {"prone": 5}))
+    record_poses(writer.path, pose_rows("episode0002.pth", {"sitting": 8}))
+    writer.truncate(1)
+    kept = pd.read_csv(writer.path / "poses.csv")
+    assert set(kept["checkpoint"]) == {"episode0001.pth"} and len(kept) == 2 * len(POSE_ORDER)
+
+
 @pytest.mark.parametrize("change, problem", [
     ({"pose": "dancing"}, "'pose' must be one of"), ({"actions": "greedy"}, "'actions' must be one of"),
     ({"pose_steps": -1}, "'pose_steps' must be a non-negative integer"), ({"seed": 3}, "seed is 3 but this run is 0"),
