@@ -167,7 +167,7 @@ def _plan(args, name: str):
     return RunPlan(experiment, _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
 
 
-def with_reward_graph(experiment: Experiment, path) -> Experiment:
+def with_reward_graph(experiment: Experiment, path: str | Path) -> Experiment:
     """`experiment` trained with the reward structure in the JSON file `path`, named `<experiment>-<graph name>`."""
     from repro.rewards.structures import load_structure
 
