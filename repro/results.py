@@ -362,8 +362,7 @@ class RunWriter:
         poses_path = self.path / POSES_FILE
         if poses_path.exists():  # inspections of checkpoints past `episode`, which the resumed run makes anew
             poses = _read_table(poses_path, POSE_COLUMNS, drop_partial_tail=False)
-            made = pd.to_numeric(poses["checkpoint"].str.extract(r"^episode(\d+)\.pth$", expand=False))
-            kept = poses.loc[~(made > int(episode))]
+            kept = poses.loc[~(checkpoint_episode(poses["checkpoint"]) > int(episode))]
             if len(kept) < len(poses):
                 _atomic_write(poses_path, _to_csv(kept, POSE_COLUMNS, header=True))
 
@@ -394,6 +393,12 @@ class RunWriter:
             handle.flush()
             os.fsync(handle.fileno())
         return len(frame)
+
+
+def checkpoint_episode(names: pd.Series) -> pd.Series:
+    """The episodes done at each checkpoint file name (`episode0020.pth`: 20, as `repro.experiments.checkpoints`
+    names them); NaN for any other name."""
+    return pd.to_numeric(names.str.extract(r"^episode(\d+)\.pth$", expand=False))
 
 
 def record_poses(run_folder: str | os.PathLike, rows: pd.DataFrame | Sequence[Mapping[str, Any]]) -> Path:

@@ -471,9 +471,7 @@ def skill_acquisition_markdown(results: Results) -> str:
     Returns:
         Markdown text.
     """
-    present = set(results.episodes["experiment"])
-    own = sorted(present - set(TRAINING) - set(DEPLOYMENTS))  # a user's own experiments, after the registry's
-    names = [n for n in TRAINING if n in present] + own
+    names = [n for n in _experiment_order(results.episodes["experiment"]) if n not in DEPLOYMENTS]
     episodes = results.episodes.loc[results.episodes["experiment"].isin(names)]
     table = stats.first_passing_episode(episodes)
     # Pooling can hide a seed that learns alone (or one that never does): seeds that differ are shown beside it.
@@ -531,9 +529,7 @@ def success_markdown(results: Results) -> str:
     Returns:
         Markdown text.
     """
-    present = set(results.episodes["experiment"])
-    known = [*TRAINING, *DEPLOYMENTS]
-    names = [n for n in known if n in present] + sorted(present - set(known))
+    names = _experiment_order(results.episodes["experiment"])
     table = stats.success_table(results.episodes.loc[results.episodes["experiment"].isin(names)])
     rates = {n: {stats.control_dt(m) for k, m in results.runs.items() if k.experiment == n} for n in names}
     dts = {n: next(iter(r)) if len(r) == 1 else None for n, r in rates.items()}  # one control rate, or none shown

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from repro.plots import floor_experiment
-from repro.results import POSE_ORDER, QUARTILES, SKILL_ORDER, Results, RunKey
+from repro.results import POSE_ORDER, QUARTILES, SKILL_ORDER, Results, RunKey, checkpoint_episode
 
 # A skill counts as acquired in an episode when at least this fraction of robots passed it (the median robot).
 MEDIAN_ROBOT_FRACTION = 0.5
@@ -310,7 +310,7 @@ def newest_poses(poses: pd.DataFrame) -> pd.DataFrame:
     out = rows.groupby(["experiment", "seed", "checkpoint", "pose"], as_index=False).agg(
         steps=("pose_steps", "sum"), ending=("final", "sum"), robots=("robot_seed", "nunique"))
     out["share"] = out["steps"] / out.groupby(["experiment", "seed"])["steps"].transform("sum").clip(lower=1)
-    out["episode"] = out["checkpoint"].str.extract(r"(\d+)", expand=False).fillna("0").astype(int)
+    out["episode"] = checkpoint_episode(out["checkpoint"]).fillna(0).astype(int)
     return out
 
 
