@@ -12,6 +12,7 @@ import platform
 import random
 import shutil
 import subprocess
+import threading
 import time
 from importlib import metadata
 from pathlib import Path
@@ -30,6 +31,7 @@ from repro.machine import cpuinfo
 from repro.results import DIAGNOSTICS_FILE, EPISODES_FILE, EPOCHS_FILE, RunWriter, load_run_folder
 from repro.rewards.skills import PASSING_SCORES
 
+SUMMARY_CLOSE_SECONDS = 10.0  # TensorBoard's last summaries are flushed well within this
 PROGRESS_WARMUP_EPOCHS = 3  # the first epochs include start-up: no rate or time left before they are done
 VERSIONED_PACKAGES = ("repro", "torch", "rl-games", "pybullet", "gymnasium", "numpy", "pandas", "icub-models", "ray")
 
@@ -390,6 +392,7 @@ def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, prog
         raise
     finally:
         recorder.close()
+        close_summaries(observer.algo)
         _close_env(observer.algo)
     wall = time.perf_counter() - start
     checkpoints.finish(plan.checkpoint_dir, plan.path)  # the final policy alone: small enough to commit
@@ -402,6 +405,27 @@ def _finish(writer: RunWriter, wall_time: float, steps_per_second: float) -> dic
                 steps_per_second=steps_per_second, finished=time.time())  # fmt: skip
     writer.write_run(meta)
     return meta
+
+
+def close_summaries(algo, timeout: float = SUMMARY_CLOSE_SECONDS) -> None:
+    """Close rl_games' TensorBoard writer now, waiting at most `timeout` seconds.
+
+    Left open, tensorboardX closes it at interpreter exit by joining its logger thread with no timeout; after a
+    stop signal that thread was seen never to return, so the process hung after printing "stopped by". A writer
+    that does not close in time is marked closed (its exit hook then does nothing) and its unflushed summaries are
+    lost: the CSVs are the run's record, and a resume makes those summaries again.
+    """
+    writer = getattr(algo, "writer", None) if algo is not None else None
+    writer = getattr(writer, "writer", writer)  # rl_games wraps it in population-based training
+    file_writers = list((getattr(writer, "all_writers", None) or {}).values())
+    if not file_writers:
+        return
+    closing = threading.Thread(target=writer.close, name="repro-close-summaries", daemon=True)
+    closing.start()
+    closing.join(timeout)
+    if closing.is_alive():
+        for file_writer in file_writers:
+            file_writer.event_writer._closed = True  # private, but the one flag tensorboardX's exit hook reads
 
 
 def _close_env(algo) -> None:

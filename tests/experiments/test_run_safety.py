@@ -125,6 +125,30 @@ def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, refe
             assert (tmp_path / RUN / name).read_text() == (reference[0] / RUN / name).read_text()
 
 
+STUCK_SUMMARIES = """
+import sys, threading
+from tensorboardX import SummaryWriter
+from repro.experiments.training import close_summaries
+
+class Algo:
+    writer = SummaryWriter(sys.argv[1])
+
+never = threading.Event()
+Algo.writer.file_writer.event_writer._ev_writer.write_event = lambda event: never.wait()
+Algo.writer.add_scalar("loss", 1.0, 0)  # the logger thread takes it and never returns
+close_summaries(Algo, timeout=0.5)
+print("closed", flush=True)
+"""
+
+
+def test_a_summary_writer_that_cannot_close_does_not_hang_the_exit(tmp_path):
+    """tensorboardX joins its logger thread at exit with no timeout, and after a stop signal that thread was seen
+    stuck (the run hung after "stopped by"): `close_summaries` bounds the wait, so the process still exits."""
+    done = subprocess.run([sys.executable, "-c", STUCK_SUMMARIES, tmp_path], cwd=REPO, text=True,
+                          capture_output=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0 and done.stdout == "closed\n", done.stderr
+
+
 def test_resume_with_a_changed_graph_is_refused_naming_each_field(tmp_path):
     """A run started with one reward graph resumes only with that graph: a changed passing score and an added edge
     are named. A flag equal to the preset's value (--robots 4 at smoke) finds the same folder."""
