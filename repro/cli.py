@@ -329,7 +329,7 @@ def cmd_status(args) -> int:
 
 def cmd_run(args) -> int:
     meta, plan = run_one(args, args.name)
-    print(f"{args.name}: {meta['status']}, {meta.get('steps_per_second') or 0:,.0f} robot-steps/s")
+    print(f"{plan.experiment.name}: {meta['status']}, {meta.get('steps_per_second') or 0:,.0f} robot-steps/s")
     if not plan.experiment.is_deployment:
         from repro.experiments import runs
 

@@ -52,6 +52,7 @@ def test_cli_trains_a_custom_graph_and_refuses_a_bad_one(tmp_path):
     done = subprocess.run([*base, str(tmp_path / "results"), "--reward-graph", str(good)],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("full-squat_first: finished, ")  # the run's own name, as its first line says
     results = load_results(tmp_path / "results")
     assert results.experiments == ("full-squat_first",)
     run = next(iter(results.runs.values()))
