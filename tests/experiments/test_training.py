@@ -25,9 +25,13 @@ REPO = Path(__file__).resolve().parents[2]
 # meant to change results (last: the seat rule of crouch and stand). They depend on the CPU kernels torch, MKL and
 # numpy pick; tests/conftest.py pins them to AVX2, so one set serves every machine with AVX2 or newer of one CPU
 # vendor: an Intel Xeon VM's smoke runs differ from an AMD EPYC VM's even so (vendor-specific library paths, MKL's
-# for one), so each vendor has its set.
-KERNELS = f"{torch.backends.cpu.get_cpu_capability()}-{cpuinfo('vendor_id') or 'unknown'}"  # e.g. AVX2-GenuineIntel
-GOLDEN = Path(__file__).resolve().parent / "golden" / KERNELS
+# for one), so each vendor has its set. A CPU model whose runs differ from its vendor's set gets its own folder, named
+# by family and model (an AMD EPYC Zen 4 VM, 25-17, differs from the first EPYC VM's set): create it empty, then
+# `make golden` fills it.
+VENDOR_SET = f"{torch.backends.cpu.get_cpu_capability()}-{cpuinfo('vendor_id') or 'unknown'}"  # e.g. AVX2-GenuineIntel
+MODEL_SET = f"{VENDOR_SET}-{cpuinfo('cpu family')}-{cpuinfo('model' + chr(9))}"  # e.g. AVX2-AuthenticAMD-25-17
+GOLDEN_ROOT = Path(__file__).resolve().parent / "golden"
+GOLDEN = GOLDEN_ROOT / (MODEL_SET if (GOLDEN_ROOT / MODEL_SET).is_dir() else VENDOR_SET)
 
 
 def smoke(name, results, seed=0, preset=SMOKE):
