@@ -125,6 +125,15 @@ def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, refe
             assert (tmp_path / RUN / name).read_text() == (reference[0] / RUN / name).read_text()
 
 
+def test_a_finished_run_keeps_its_tensorboard_summaries_with_the_skills(reference):
+    """What `tensorboard --logdir results` shows (the README): one event file per run, with rl_games' own scalars
+    and the per-skill ones beside them, also now that training closes rl_games' writer itself."""
+    events = list((reference[0] / RUN / runs.LOG_DIR).glob("**/events.out.tfevents*"))
+    assert len(events) == 1, events
+    written = events[0].read_bytes()
+    assert b"losses/a_loss" in written and all(f"skills/{s}_best".encode() in written for s in ("roll_over", "walk"))
+
+
 STUCK_SUMMARIES = """
 import sys, threading
 from tensorboardX import SummaryWriter
