@@ -7,9 +7,11 @@ from pathlib import Path
 
 
 def cpuinfo(field: str) -> str | None:
-    """A field of /proc/cpuinfo's first processor ("model name", "vendor_id"); None where there is no such file."""
+    """A field of /proc/cpuinfo's first processor ("model name", "vendor_id", "model"), by its exact name; None where
+    there is no such field or file."""
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(field):
-                return line.split(":", 1)[1].strip()
+            name, _, value = line.partition(":")
+            if name.strip() == field:
+                return value.strip()
     return None

@@ -416,7 +416,6 @@ def close_summaries(algo, timeout: float = SUMMARY_CLOSE_SECONDS) -> None:
     lost: the CSVs are the run's record, and a resume makes those summaries again.
     """
     writer = getattr(algo, "writer", None) if algo is not None else None
-    writer = getattr(writer, "writer", writer)  # rl_games wraps it in population-based training
     file_writers = list((getattr(writer, "all_writers", None) or {}).values())
     if not file_writers:
         return

@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parents[2]
 # by family and model (an AMD EPYC Zen 4 VM, 25-17, differs from the first EPYC VM's set): create it empty, then
 # `make golden` fills it.
 VENDOR_SET = f"{torch.backends.cpu.get_cpu_capability()}-{cpuinfo('vendor_id') or 'unknown'}"  # e.g. AVX2-GenuineIntel
-MODEL_SET = f"{VENDOR_SET}-{cpuinfo('cpu family')}-{cpuinfo('model' + chr(9))}"  # e.g. AVX2-AuthenticAMD-25-17
+MODEL_SET = f"{VENDOR_SET}-{cpuinfo('cpu family')}-{cpuinfo('model')}"  # e.g. AVX2-AuthenticAMD-25-17
 GOLDEN_ROOT = Path(__file__).resolve().parent / "golden"
 GOLDEN = GOLDEN_ROOT / (MODEL_SET if (GOLDEN_ROOT / MODEL_SET).is_dir() else VENDOR_SET)
 
