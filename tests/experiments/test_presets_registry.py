@@ -181,6 +181,24 @@ def test_status_lists_every_campaign_run(tmp_path):
     assert any("presets with runs: smoke" in line for line in cli.campaign_status(tmp_path, "cpu"))
 
 
+def test_status_says_when_the_campaign_is_complete(tmp_path):
+    """With every campaign run finished, the last line says the campaign is complete and points at the figures,
+    not at `repro reproduce`, and no time is left to estimate."""
+    from repro import cli
+    from repro.results import RunWriter
+
+    plan = cli.campaign(0, 1)
+    for experiment, seed in plan[:-1]:
+        RunWriter(tmp_path, experiment.name, "smoke", seed).write_run(STATUS_META | {"status": "finished"})
+    one_left = cli.campaign_status(tmp_path, "smoke", seeds=1)
+    assert one_left[-2].endswith("`repro reproduce` continues where they stopped") and "left" in one_left[-1]
+    last, seed = plan[-1]
+    RunWriter(tmp_path, last.name, "smoke", seed).write_run(STATUS_META | {"status": "finished"})
+    lines = cli.campaign_status(tmp_path, "smoke", seeds=1)
+    assert lines[-1] == (f"{len(plan)} of {len(plan)} campaign runs finished at preset smoke in {tmp_path}; the "
+                         "campaign is complete; `repro figures` draws it")  # fmt: skip
+
+
 def test_status_loads_no_simulator(tmp_path):
     """`repro status` reads results and the registry only: pybullet (whose import prints a banner on stdout) is not
     loaded, so the status lines are all its output."""
