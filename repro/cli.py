@@ -302,8 +302,9 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
     if not started:
         found = sorted({parse_run_folder(f).preset for f in Path(results_dir).glob("*/*-seed[0-9]*") if f.is_dir()})
         lines.append(f"no runs at preset {preset!r} in {results_dir}; presets with runs: {', '.join(found) or 'none'}")
-    then = ("the campaign is complete; `repro figures` draws it" if finished == len(plan)
-            else "`repro reproduce` continues where they stopped")  # fmt: skip
+    then = "`repro reproduce` continues where they stopped"
+    if finished == len(plan):
+        then = "the campaign is complete; `repro figures` draws it"
     lines.append(f"{finished} of {len(plan)} campaign runs finished at preset {preset} in {results_dir}; {then}")
     if left and preset in PRESETS:
         robot_steps = left * PRESETS[preset].num_robots * PRESETS[preset].episode_steps
