@@ -93,9 +93,9 @@ class NaiveRobot:
         import pybullet as p
         import pybullet_data
 
-        from repro.envs.joints import JOINT_NAMES, STALL_TORQUE
         from repro.envs.model import source_urdf_path
         from repro.envs.simulation import SUPINE_ORIENTATION
+        from repro.robot.joints import JOINT_NAMES, STALL_TORQUE
 
         self.p = p
         self.client = c = p.connect(p.DIRECT)

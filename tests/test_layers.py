@@ -16,8 +16,10 @@ PACKAGE = Path(__file__).resolve().parents[1] / "repro"
 # build on it and never on each other; the env composes them.
 LAYERS = (
     ("base", ("repro", "repro.errors", "repro.machine")),
-    ("state", ("repro.envs", "repro.envs.joints", "repro.envs.state", "repro.envs.clamp")),
-    ("simulation", ("repro.envs.robots", "repro.envs.model", "repro.envs.simulation", "repro.envs.render")),
+    ("state", ("repro.robot", "repro.robot.*")),
+    ("simulation", (
+        "repro.envs", "repro.envs.robots", "repro.envs.model", "repro.envs.simulation", "repro.envs.render",
+    )),  # fmt: skip
     ("rewards", ("repro.rewards", "repro.rewards.*")),
     ("env", ("repro.envs.*",)),
     ("results", ("repro.results",)),
@@ -128,7 +130,7 @@ def test_no_import_cycle():
 def test_the_checker_sees_cycles_and_function_level_imports(tmp_path):
     """The walk finds an import inside a function, and `find_cycle` reports a two-module cycle."""
     source = tmp_path / "module.py"
-    source.write_text("def late():\n    from repro.envs import state\n")
-    assert imported(source, "repro.x", {"repro.envs", "repro.envs.state"}) == {"repro.envs", "repro.envs.state"}
+    source.write_text("def late():\n    from repro.robot import state\n")
+    assert imported(source, "repro.x", {"repro.robot", "repro.robot.state"}) == {"repro.robot", "repro.robot.state"}
     assert find_cycle({"a": {"b"}, "b": {"a"}}) == ["a", "b", "a"]
     assert find_cycle({"a": {"b"}, "b": set()}) == []

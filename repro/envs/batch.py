@@ -15,8 +15,8 @@ import numpy as np
 
 from repro.envs.observation import OBSERVATION_SIZE, build_observation
 from repro.envs.simulation import Simulation, StepTimer, read_states, step_robots, untimed
-from repro.envs.state import ARRAY_FIELDS, RobotState
 from repro.errors import EnvClosedError
+from repro.robot.state import ARRAY_FIELDS, RobotState
 
 RewardFunction = Callable[[RobotState], Any]
 

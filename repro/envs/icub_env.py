@@ -8,13 +8,13 @@ import gymnasium as gym
 import numpy as np
 
 from repro.envs.batch import RewardFunction, RobotBatch
-from repro.envs.clamp import clamp_coefficient
-from repro.envs.joints import JOINT_NAMES
 from repro.envs.observation import OBSERVATION_SIZE, OBSERVATION_STRUCTURE
 from repro.envs.render import render_frame
 from repro.envs.simulation import STARTS, SimulationConfig
-from repro.envs.state import RobotState
 from repro.rewards.structures import make_reward
+from repro.robot.clamp import clamp_coefficient
+from repro.robot.joints import JOINT_NAMES
+from repro.robot.state import RobotState
 
 ACTION_SIZE = len(JOINT_NAMES)  # one torque command per joint
 
@@ -77,7 +77,7 @@ class ICubDevelopEnv(gym.Env):
     ## Action Space
     `Box(-1, 1, (32,))` in `JOINT_NAMES` order. Torque command = action x the robot's stall torque x clamp
     coefficient; the applied torque is that command through a DC motor's torque-speed law
-    (`repro.envs.joints.motor_torque`).
+    (`repro.robot.joints.motor_torque`).
 
     ## Observation
     `Box(-inf, inf, (OBSERVATION_SIZE,), float32)` (548), laid out as `OBSERVATION_STRUCTURE` (name -> slice), the

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from repro.envs.joints import JOINT_NAMES
 from repro.envs.robots import DEFAULT_ROBOT, get_robot
-from repro.envs.state import BODY_NAMES, FORCE_TORQUE_SENSORS, RobotState, conjugate, cross, multiply, rotate
+from repro.robot.joints import JOINT_NAMES
+from repro.robot.state import BODY_NAMES, FORCE_TORQUE_SENSORS, RobotState, conjugate, cross, multiply, rotate
 
 CPG_FREQUENCIES = np.array([0.5, 0.75, 1.25, 1.75, 2.75, 3.25, 4.25, 4.75])  # Hz: the first 8 primes / 4 (paper)
 GRAVITY_DIRECTION = np.array([0.0, 0.0, -1.0])

@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
-from repro.envs.joints import JOINT_NAMES
 from repro.envs.robots import DEFAULT_ROBOT, ROBOTS
 from repro.envs.simulation import SimulationConfig
-from repro.envs.state import body_axis
+from repro.robot.joints import JOINT_NAMES
+from repro.robot.state import body_axis
 
 CONTROL_HZ = 60
 MAX_DRIFT = 0.01  # m over 50 s of rest

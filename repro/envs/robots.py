@@ -1,6 +1,6 @@
 """The robot models a run can choose (`--robot icub-v2_7`, `--robot icub-v3`), each with its own joint table.
 
-Both models have the same 32 joint names (`repro.envs.joints.JOINT_NAMES`); every table here is in that order.
+Both models have the same 32 joint names (`repro.robot.joints.JOINT_NAMES`); every table here is in that order.
 Their trees differ, so their bodies after `URDF_MERGE_FIXED_LINKS` and their root frames differ too (measured in
 PyBullet at q = 0 with the identity base orientation; tests/envs/test_robots.py checks both).
 
@@ -32,8 +32,8 @@ from functools import cached_property
 
 import numpy as np
 
-from repro.envs.joints import FRICTION_FRACTION, JOINT_NAMES, JOINTS, Joint
-from repro.envs.state import BODY_NAMES, FORCE_TORQUE_SENSORS
+from repro.robot.joints import FRICTION_FRACTION, JOINT_NAMES, JOINTS, Joint
+from repro.robot.state import BODY_NAMES, FORCE_TORQUE_SENSORS
 
 _ICUB3 = "icub-tech-iit documentation 'iCub 3 joints' (docs/icub3/icub3-joints.md)"
 _SEA = "robotology/community#256 (iCub 2.5 leg motor, 37 N m / 7.64 rad/s at 1:100)"

@@ -47,11 +47,11 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
-from repro.envs import joints as joint_table
-from repro.envs.joints import JOINT_NAMES
 from repro.envs.model import force_torque_sensors, prepare
 from repro.envs.robots import DEFAULT_ROBOT, GRAVITY, Robot, get_robot
-from repro.envs.state import BODY_NAMES, RobotState, conjugate, cross, multiply, rotate
+from repro.robot import joints as joint_table
+from repro.robot.joints import JOINT_NAMES
+from repro.robot.state import BODY_NAMES, RobotState, conjugate, cross, multiply, rotate
 
 # V2_7's PyBullet base frame (its root inertial frame) has +x to the robot's left, +y up the spine, +z to its front,
 # each within ~13 deg: the identity lies it on its back (kept for the naive baseline of `repro bench`). The

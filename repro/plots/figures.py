@@ -18,7 +18,6 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from repro.envs.clamp import clamp_coefficient
 from repro.plots import (
     DEPLOY_CONTROL,
     DEPLOYMENT_EXPERIMENTS,
@@ -38,6 +37,7 @@ from repro.plots.claims import claims_markdown
 from repro.plots.episodes import write_episode_tables
 from repro.plots.forks import write_forks
 from repro.results import POSE_ORDER, SKILL_ORDER, Results, ResultsError, RunKey, load_results
+from repro.robot.clamp import clamp_coefficient
 
 # Presets in the order figures prefer them when results hold several (the largest-scale one first).
 FIRST_EPISODES = 10  # panel (c) shows the first 10 episodes, as the paper does
@@ -576,7 +576,7 @@ def pass_times_markdown(results: Results) -> str:
     """When in its episode each skill is first passed, and the share of torque the clamp gave the robot then.
 
     Every robot-episode of a training run that passed a skill counts (all episodes and seeds pooled): the step of
-    its first pass, in seconds, and the clamp coefficient at that step (`repro.envs.clamp`, with the run's
+    its first pass, in seconds, and the clamp coefficient at that step (`repro.robot.clamp`, with the run's
     fingerprint; "n/a" for a run.json without one).
 
     Args:

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from repro.envs.state import RobotState
 from repro.rewards import skills as S
+from repro.robot.state import RobotState
 
 POSE_NAMES = ("supine", "on_the_side", "prone", "hands_and_knees", "sitting", "kneeling_upright", "squatting",
               "standing")  # fmt: skip

@@ -39,7 +39,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from repro.envs.state import BODY_NAMES, RobotState, body_axis
+from repro.robot.state import BODY_NAMES, RobotState, body_axis
 
 SKILL_NAMES = ("roll_over", "kneel", "crouch", "crawl", "stand", "walk")
 

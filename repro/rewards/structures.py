@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from repro.envs.state import RobotState
 from repro.rewards.skills import PASSING_SCORES, SKILL_NAMES, skill_rewards
+from repro.robot.state import RobotState
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,6 @@ from gymnasium.utils.env_checker import check_env
 
 import repro.envs
 from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
-from repro.envs.joints import NO_LOAD_SPEED
 from repro.envs.observation import (
     CPG_FREQUENCIES,
     OBSERVATION_SIZE,
@@ -16,7 +15,8 @@ from repro.envs.observation import (
     build_observation,
     cpg_signals,
 )
-from repro.envs.state import ROOT_FRONT_AXIS, body_axis
+from repro.robot.joints import NO_LOAD_SPEED
+from repro.robot.state import ROOT_FRONT_AXIS, body_axis
 
 
 def zero_reward(state):

@@ -6,7 +6,7 @@ import pytest
 
 from repro.envs.robots import ROBOTS
 from repro.envs.simulation import Simulation, SimulationConfig
-from repro.envs.state import FORCE_TORQUE_SENSORS, conjugate, cross, multiply, rotate
+from repro.robot.state import FORCE_TORQUE_SENSORS, conjugate, cross, multiply, rotate
 
 LOCK_TORQUE = 5000.0  # N m: velocity motors this strong hold every joint still (a statue)
 G = np.array([0.0, 0.0, -9.81])

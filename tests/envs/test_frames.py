@@ -11,7 +11,7 @@ from repro.envs.batch import GRID_COLUMNS, RobotBatch
 from repro.envs.icub_env import EnvConfig
 from repro.envs.observation import OBSERVATION_STRUCTURE, build_observation
 from repro.envs.simulation import Simulation, SimulationConfig
-from repro.envs.state import ROOT_UP_AXIS, RobotState, body_axis, multiply, rotate
+from repro.robot.state import ROOT_UP_AXIS, RobotState, body_axis, multiply, rotate
 
 FAST = SimulationConfig(settle_steps=10)
 

@@ -6,9 +6,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from repro.envs import joints, model
+from repro.envs import model
 from repro.envs.simulation import Simulation
-from repro.envs.state import ROOT_FRONT_AXIS, ROOT_LEFT_AXIS, ROOT_UP_AXIS
+from repro.robot import joints
+from repro.robot.state import ROOT_FRONT_AXIS, ROOT_LEFT_AXIS, ROOT_UP_AXIS
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,10 @@ from gymnasium.utils import seeding
 
 from repro.envs.batch import RobotBatch
 from repro.envs.icub_env import EnvConfig
-from repro.envs.joints import JOINT_NAMES
 from repro.envs.robots import ROBOTS, V2_7, V3
 from repro.envs.simulation import Simulation, SimulationConfig
-from repro.envs.state import BODY_NAMES, ROOT_FRONT_AXIS, ROOT_UP_AXIS, body_axis, conjugate, multiply
+from repro.robot.joints import JOINT_NAMES
+from repro.robot.state import BODY_NAMES, ROOT_FRONT_AXIS, ROOT_UP_AXIS, body_axis, conjugate, multiply
 
 UPRIGHT = np.array([0.5, 0.5, 0.5, 0.5])  # the state's root frame (left, up, front) -> world (y, z, x)
 

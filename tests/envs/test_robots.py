@@ -7,7 +7,7 @@ import pybullet as p
 import pytest
 
 from repro.envs import model, robots
-from repro.envs.joints import JOINT_NAMES
+from repro.robot.joints import JOINT_NAMES
 
 ALL = list(robots.ROBOTS.values())
 

@@ -15,10 +15,10 @@ import pybullet as p
 import pytest
 from scipy.spatial.transform import Rotation
 
-from repro.envs.joints import JOINT_NAMES
 from repro.envs.simulation import Simulation, SimulationConfig
-from repro.envs.state import BODY_NAMES, RobotState, conjugate, multiply
 from repro.rewards.skills import FOOT_BODIES, SEAT_BODIES
+from repro.robot.joints import JOINT_NAMES
+from repro.robot.state import BODY_NAMES, RobotState, conjugate, multiply
 
 PENETRATION = 0.001  # m; a placed pose sinks this far into the ground so its supports register contact
 SETTLE_STEPS = 60  # control steps (1 s) a lying pose rests with zero torque

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from repro.envs.state import ARRAY_FIELDS, RobotState
+from repro.robot.state import ARRAY_FIELDS, RobotState
 
 
 def stack_states(states: list[RobotState]) -> RobotState:

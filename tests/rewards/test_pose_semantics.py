@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from robot_states import stack_states
 
-from repro.envs.state import BODY_NAMES, body_axis
 from repro.rewards import skills as S
 from repro.rewards.skills import Posture
+from repro.robot.state import BODY_NAMES, body_axis
 
 # The pose each skill is about, and the poses a robot passes through before it (the developmental order).
 OWN_POSE = {

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from repro.envs.joints import JOINT_NAMES
+from repro.robot.joints import JOINT_NAMES
 
 # The state's body slots, fixed and named as V2_7's bodies after PyBullet merges fixed links: the root, then the
 # child link of each revolute joint in `JOINT_NAMES` order. Each robot model says which of its own bodies fills each
