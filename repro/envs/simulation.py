@@ -111,6 +111,8 @@ class SimulationConfig:
     solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep
     urdf_joint_damping: bool = False  # keep the URDF's placeholder <dynamics damping="1.0"> (applied explicitly)
     friction_anchor: bool = True  # Bullet's friction anchors: resting contacts hold instead of creeping
+    limit_margin: float = 0.0  # rad inside each joint limit where the limit guard stops a joint (`limit_guard`)
+    end_stop: bool = False  # the guard brakes as a mechanical end-stop, beyond the motor's torque (`limit_guard`)
     lateral_friction: float = 0.8
     start_pose_fraction: float = 0.5  # random start angles span this fraction of each joint's range
     settle_steps: int = 90  # control steps with zero torque after placing the robot on the ground
@@ -415,7 +417,8 @@ def step_robots(sims: list[Simulation], torque_command: np.ndarray, strength: np
             position, velocity = (np.stack(a) for a in zip(*(sim.joint_state() for sim in sims), strict=True))
             torque = joint_table.motor_torque(torque_command, velocity, solve, strength, stall, damping)
             torque = joint_table.limit_guard(torque, position, velocity, inverse_inertia, lower, upper,
-                                             config.physics_dt, strength, stall)  # fmt: skip
+                                             config.physics_dt, strength, stall, config.limit_margin,
+                                             config.end_stop)  # fmt: skip
         with timer("physics"):
             for sim, tau in zip(sims, torque, strict=True):
                 sim.apply_and_step(tau)

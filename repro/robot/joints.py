@@ -134,17 +134,41 @@ def motor_torque(
 
 
 def limit_guard(
-    torque, position, velocity, inverse_inertia, lower, upper, dt: float, strength, stall_torque=STALL_TORQUE
+    torque, position, velocity, inverse_inertia, lower, upper, dt: float, strength, stall_torque=STALL_TORQUE,
+    margin: float = 0.0, end_stop: bool = False,
 ) -> np.ndarray:
     """Motor torques (k, J) that brake joints about to cross a limit within the next physics step of `dt` s.
 
     Bullet's joint limits act only once a joint has crossed them, so a fast joint overshoots by about its speed x dt.
     This predicts each joint's next position from the torques alone (M^-1 tau, without gravity or contacts) and, where
-    it lies beyond a limit, changes that joint's torque so that it would stop at the limit, within the motor's
-    +-strength x stall: a controller's joint-limit guard. Positions rad, speeds rad/s, limits (k, J).
+    it lies beyond a limit, changes that joint's torque so that it would stop at the limit: a controller's joint-limit
+    guard. Positions rad, speeds rad/s, limits (k, J).
+
+    `margin` (rad) moves the stop inside the limit, so that what the prediction misses (an impact, gravity) has that
+    much room before the hard limit; a joint already inside the margin may move away from its limit, not toward it.
+    Without `end_stop` the braking stays within the motor's +-strength x stall; with it the braking is the joint's
+    mechanical end-stop, unbounded and independent of the clamp (a limp infant's joints have end-stops too).
     """
     next_velocity = velocity + dt * np.einsum("kij,kj->ki", inverse_inertia, torque)
-    allowed = np.clip(next_velocity, (lower - position) / dt, (upper - position) / dt)
-    correction = (allowed - next_velocity) / (dt * np.einsum("kii->ki", inverse_inertia))
-    limit = np.asarray(strength, float)[:, None] * stall_torque
-    return np.clip(torque + correction, -limit, limit)
+    slowest = np.minimum((lower + margin - position) / dt, 0.0) if margin else (lower - position) / dt
+    fastest = np.maximum((upper - margin - position) / dt, 0.0) if margin else (upper - position) / dt
+    if not end_stop:
+        allowed = np.clip(next_velocity, slowest, fastest)
+        correction = (allowed - next_velocity) / (dt * np.einsum("kii->ki", inverse_inertia))
+        limit = np.asarray(strength, float)[:, None] * stall_torque
+        return np.clip(torque + correction, -limit, limit)
+    # An end-stop's torque on one joint moves its neighbours through M^-1 (hip and torso on a light pelvis): solve
+    # for the stops together, adding a joint that the others' stops push past its own (at most a few rounds).
+    active = np.zeros(torque.shape, dtype=bool)
+    for _ in range(4):
+        active |= (next_velocity < slowest - 1e-9) | (next_velocity > fastest + 1e-9)
+        if not active.any():
+            return torque
+        target = np.where(active, np.clip(next_velocity, slowest, fastest), next_velocity)
+        # M^-1 restricted to the active joints (identity elsewhere): dt M^-1_AA x_A = target_A - next_A
+        system = np.where(active[:, :, None] & active[:, None, :], dt * inverse_inertia, 0.0)
+        system[:, np.arange(torque.shape[1]), np.arange(torque.shape[1])] += ~active
+        correction = np.linalg.solve(system, (target - next_velocity)[..., None])[..., 0] * active
+        torque = torque + correction
+        next_velocity = velocity + dt * np.einsum("kij,kj->ki", inverse_inertia, torque)
+    return torque
