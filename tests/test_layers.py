@@ -18,7 +18,8 @@ LAYERS = (
     ("base", ("repro", "repro.errors", "repro.machine")),
     ("state", ("repro.robot", "repro.robot.*")),
     ("simulation", (
-        "repro.envs", "repro.envs.robots", "repro.envs.model", "repro.envs.simulation", "repro.envs.render",
+        "repro.envs", "repro.envs.robots", "repro.envs.model", "repro.envs.physics", "repro.envs.simulation",
+        "repro.envs.render",
     )),  # fmt: skip
     ("rewards", ("repro.rewards", "repro.rewards.*")),
     ("env", ("repro.envs.*",)),

@@ -41,14 +41,14 @@ import itertools
 import os
 import sys
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 import pybullet_data
 
 from repro.envs.model import force_torque_sensors, prepare
-from repro.envs.robots import DEFAULT_ROBOT, GRAVITY, Robot, get_robot
+from repro.envs.physics import SimulationConfig
+from repro.envs.robots import GRAVITY, Robot, get_robot
 from repro.robot import joints as joint_table
 from repro.robot.joints import JOINT_NAMES
 from repro.robot.state import BODY_NAMES, RobotState, conjugate, cross, multiply, rotate
@@ -98,31 +98,6 @@ def _quiet_stdout():
         os.close(saved)
 
 
-@dataclass(frozen=True)
-class SimulationConfig:
-    """Physics settings. The README's "Physics" section gives the evidence behind each default."""
-
-    # 240 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt; at 120 and
-    # 180 Hz the worst overshoot exceeds 0.05 rad, and a resting robot creeps more (README, physics checks).
-    physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
-    substeps: int = 4  # physics steps per control step (60 Hz control)
-    self_collision: bool = True
-    solver_iterations: int = 20  # 50 costs 1.2x for no visible difference (README, physics checks)
-    solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep
-    urdf_joint_damping: bool = False  # keep the URDF's placeholder <dynamics damping="1.0"> (applied explicitly)
-    friction_anchor: bool = True  # Bullet's friction anchors: resting contacts hold instead of creeping
-    limit_margin: float = 0.0  # rad inside each joint limit where the limit guard stops a joint (`limit_guard`)
-    end_stop: bool = False  # the guard brakes as a mechanical end-stop, beyond the motor's torque (`limit_guard`)
-    lateral_friction: float = 0.8
-    start_pose_fraction: float = 0.5  # random start angles span this fraction of each joint's range
-    settle_steps: int = 90  # control steps with zero torque after placing the robot on the ground
-    render: bool = False  # load visual meshes (for rendering only)
-    robot: str = DEFAULT_ROBOT  # the robot model (`repro.envs.robots.ROBOTS`): icub-v2_7 or icub-v3
-
-    @property
-    def control_dt(self) -> float:
-        return self.physics_dt * self.substeps
-
 
 class Simulation:
     """A single robot on a plane. `step(torque_command)` runs `substeps` physics steps, re-sending the torque.
@@ -131,8 +106,8 @@ class Simulation:
     the robot's place on the world grid, reported with its state (module docstring).
     """
 
-    def __init__(self, config: SimulationConfig = SimulationConfig()):
-        self.config = config
+    def __init__(self, config: SimulationConfig | None = None):
+        self.config = config = config or SimulationConfig()
         self.model: Robot = get_robot(config.robot)
         prepared = prepare(robot=self.model.model)
         self.client = p.connect(p.DIRECT)

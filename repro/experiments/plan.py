@@ -4,9 +4,10 @@ Training, evaluation, rendering, `repro bench` and the recorders read it; the rl
 (no dict to parse back). What the plan derives is derived here and nowhere else:
 
 * `env`, the environment: the default `EnvConfig` with what the experiment switches and the preset scales replaced
-  (`dataclasses.replace`), the preset's robot model in its `SimulationConfig`;
+  (`dataclasses.replace`), the preset's physics setting and robot model in its `SimulationConfig`;
 * `reward`, the reward structure (a registered name resolved, or the user's own graph) and its `passing_scores`,
-  which decide `passed` and `first_pass_step` in results;
+  which decide `passed` and `first_pass_step` in results; the structure names the skill rewards' version it pays
+  (`rewards`: v1 unless the experiment is `registry.with_rewards`'s, named `<experiment>-rewards_<version>`);
 * the vector env's options: `num_robots` (one name from `repro run --robots` to the `num_robots` of run.json),
   `num_workers`, `backend`, `ray_address` and the robots' seed `env_seed`;
 * the recording settings: `episodes` (a deployment plays `eval_episodes`), `episode_steps`, `horizon_length`.
@@ -19,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from repro.envs.icub_env import EnvConfig
-from repro.envs.simulation import SimulationConfig
+from repro.envs.physics import physics
 from repro.envs.vector import VectorEnv
 from repro.experiments.presets import Preset
 from repro.experiments.registry import Experiment
@@ -32,7 +33,7 @@ DEPLOYMENT_SEED_OFFSET = 10_000  # a deployment test's robots start from other p
 
 def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
     """The environment of an experiment at a preset: the experiment's switches, the preset's episode length."""
-    simulation = SimulationConfig(robot=preset.robot)
+    simulation = physics(preset.physics, robot=preset.robot)
     if preset.settle_steps is not None:
         simulation = dataclasses.replace(simulation, settle_steps=preset.settle_steps)
     return dataclasses.replace(EnvConfig(), episode_steps=preset.episode_steps, ego_centric=experiment.ego_centric,
@@ -68,6 +69,11 @@ class RunPlan:
     def name(self) -> str:
         """`<experiment>-<preset>-seed<S>`: rl_games' experiment name."""
         return f"{self.experiment.name}-{self.preset.name}-seed{self.seed}"
+
+    @property
+    def rewards(self) -> str:
+        """The version of the skill rewards the run pays (`repro.rewards.skills.REWARD_VERSIONS`), its structure's."""
+        return self.reward.rewards
 
     @property
     def num_robots(self) -> int:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from repro.envs.physics import PHYSICS
+
 HUMANOID_PPO = "IsaacGymEnvs cfg/train/HumanoidPPO.yaml"
 
 
@@ -59,10 +61,13 @@ class Preset:
     num_workers: int | None = None  # simulation worker processes; None: one per core
     settle_steps: int | None = None  # overrides SimulationConfig.settle_steps when set
     robot: str = "icub-v3"  # the robot model (`repro.envs.robots.ROBOTS`); the paper trains the V3 iCub
+    physics: str = "v1"  # the physics setting (`repro.envs.simulation.PHYSICS`): time step and limit guard
     root_height: bool = False  # EnvConfig.root_height: a reading of the paper's ego-centric frame to try (--set)
     ppo: PPOSettings = field(default_factory=PPOSettings)
 
     def __post_init__(self):
+        if self.physics not in PHYSICS:
+            raise ValueError(f"preset {self.name!r}: unknown physics {self.physics!r}; valid: {', '.join(PHYSICS)}")
         batch = self.horizon_length * self.num_robots
         if self.num_robots < 1 or self.episodes < 1 or self.minibatch_size < 1:
             raise ValueError(f"preset {self.name!r}: robots, episodes and minibatch must be positive")

@@ -5,9 +5,11 @@ Import-light: the reward structures' names (numpy, no simulator, no torch), so t
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
-from repro.rewards.structures import DEFAULT_STRUCTURE, RewardStructure
+from repro.rewards.skills import DEFAULT_REWARDS, reward_version
+from repro.rewards.structures import DEFAULT_STRUCTURE, RewardStructure, as_structure
 
 FLOOR_EPISODES = 2  # without updates every episode plays the same policy: more episodes only repeat the floor
 
@@ -45,6 +47,21 @@ class Experiment:
         if not self.updates:
             return min(preset.episodes, FLOOR_EPISODES)
         return preset.episodes
+
+
+def with_rewards(experiment: Experiment, version: str | None = None) -> Experiment:
+    """`experiment` paying the skill rewards of `version` (None: the version its structure names), named
+    `<experiment>-rewards_<version>` unless that is the default (v1), so that runs on other rewards never share a
+    run folder, a results table or a figure with the first campaign's. Unknown versions raise, listing the valid."""
+    structure = as_structure(experiment.reward)
+    version = structure.rewards if version is None else reward_version(version).name
+    if version == structure.rewards == DEFAULT_REWARDS:
+        return experiment  # the registered experiment as it is (its reward a name, its run.json unchanged)
+    changed = dataclasses.replace(experiment, reward=dataclasses.replace(structure, rewards=version))
+    if version == DEFAULT_REWARDS:
+        return changed
+    return dataclasses.replace(changed, name=f"{experiment.name}-rewards_{version}",
+                               summary=f"{experiment.summary}; skill rewards {version}")  # fmt: skip
 
 
 class Registry(dict):

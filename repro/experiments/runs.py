@@ -27,7 +27,10 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 RUNTIME_FIELDS = ("preset.name", "preset.num_workers")
 # Fields added after runs were recorded, each with the value that keeps the old behaviour: a run.json without the
 # field matches a request at that value (and only at it), so a new option leaves earlier runs resumable.
-ADDED_FIELDS: dict[str, Any] = {"preset.root_height": False, "env.root_height": False}
+ADDED_FIELDS: dict[str, Any] = {
+    "preset.root_height": False, "env.root_height": False, "reward.rewards": "v1", "reward.gate": "paper",
+    "preset.physics": "v1", "env.simulation.limit_margin": 0.0, "env.simulation.end_stop": False,
+}  # fmt: skip
 CODE_PREFIX = "code."
 
 
@@ -237,21 +240,24 @@ def _jsonable(value: Any) -> Any:
 
 
 def _reward_fields(reward: Any) -> dict[str, Any]:
-    """A reward structure as named fields: its name, roots and every edge's passing score."""
+    """A reward structure as named fields: its name, roots, skill rewards' version, gate and every edge's passing
+    score (an older run.json's structure, without a version or gate, has v1's and the paper's)."""
     if isinstance(reward, str):
         try:
             reward = get_structure(reward)
         except ValueError:
             return {"reward.name": reward}
-    if isinstance(reward, Mapping):  # as stored in an older run.json
+    if isinstance(reward, Mapping):  # as stored in a run.json
         roots, edges, name = reward.get("roots", []), reward.get("edges", []), reward.get("name")
         edges = [(e["parent"], e["child"], e["passing_score"]) for e in edges]
+        rewards = reward.get("rewards", ADDED_FIELDS["reward.rewards"])
+        gate = reward.get("gate", ADDED_FIELDS["reward.gate"])
     elif hasattr(reward, "edges"):
-        roots, name = reward.roots, reward.name
+        roots, name, rewards, gate = reward.roots, reward.name, reward.rewards, reward.gate
         edges = [(e.parent, e.child, e.passing_score) for e in reward.edges]
     else:
         return {"reward.name": getattr(reward, "__name__", repr(reward))}
-    fields = {"reward.name": name, "reward.roots": sorted(roots)}
+    fields = {"reward.name": name, "reward.roots": sorted(roots), "reward.rewards": rewards, "reward.gate": gate}
     fields.update({f"reward.edges.{parent}->{child}": float(score) for parent, child, score in edges})
     return fields
 

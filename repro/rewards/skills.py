@@ -29,6 +29,19 @@ down) or on its back has its head direction as forward.
 Heights depend on the robot model (`BODY_GEOMETRY`, one `BodyGeometry` per model, chosen by its name). They were
 measured by putting each model in canonical poses with `Simulation.set_pose` (lying poses settled for 1 s with zero
 torque) and are re-measured by `tests/rewards/test_pose_semantics.py`.
+
+Versions (`REWARD_VERSIONS`; a reward structure names the one it pays, `DEFAULT_REWARDS` unless told). `v1` is the
+design above, the first campaign's. `v2` keeps every v1 condition and passing score and lets three skills be met by
+what lies beyond them on the developmental path (docs/reward-ladder.md, issue 38), each as the larger of its own
+conditions' value and the later one's: kneel also by crouch, crouch also by stand (the pose each unlocks in the
+paper's graph), and roll_over also by an upright spine (off the back and not on the side: crouching, standing,
+kneeling up or sitting), a term of its own rather than kneel's value, so that rising from hands and knees to a squat
+keeps it above 0.9 all the way (v1: down to 0.67). Under the paper's rule an achievement is kept for the whole
+episode, so a parent keeps its child paid after the robot moves on: in v1 roll_over fell from 1.0 to 0.67 upright
+and kneel and crouch fell when the robot stood, which made lying prone or crawling pay more than standing at the
+margins robots reach (`repro ladder`). Crawl and walk stay motions of their own pose (v1's kneel pose, standing), so
+standing still is neither: crawl also met by stand would flatten crawl's start on V2_7's hands and knees (stand is
+0.27 there, crawl 0.10).
 """
 
 from __future__ import annotations
@@ -50,6 +63,9 @@ VALUE_AT_MARGIN = 0.1
 PRONE_MAX_TILT = np.pi / 4  # rad; the chest faces the ground when its normal is within 45 deg of straight down
 UPRIGHT_MAX_TILT = np.pi / 6  # rad; the spine is upright when within 30 deg of vertical
 SUPINE_FACING_UP = 1.0  # chest normal . up lying on the back (the pose before rolling over)
+# Lying on its back V2_7 has its chest raised 23 deg (spine . up = 0.385; V3 4 deg): v2's upright roll-over is 0.1 at
+# a chest raised 30 deg, so the pose before rolling over keeps its v1 value
+RECLINED_SPINE_UP = np.sin(np.pi / 6)
 UPRIGHT_FACING_UP = 0.0  # chest normal . up with the spine vertical
 THIGH_FORWARD_MIN = np.sin(np.pi / 4)  # legs are "brought forward" when the thighs are >= 45 deg ahead of vertical
 SHIN_UP_MIN = np.cos(np.pi / 4)  # feet under the knees: shins within 45 deg of vertical
@@ -321,6 +337,13 @@ def _upright(p: Posture) -> np.ndarray:
     return tolerance(p.spine_up, (bound, 1.0), margin=bound)  # margin reaches a horizontal spine (0)
 
 
+def _upright_off_the_back(p: Posture) -> np.ndarray:
+    """v2's other way to have rolled over: the spine upright; `VALUE_AT_MARGIN` with the chest raised 30 deg from
+    lying (`RECLINED_SPINE_UP`), less on the side or the back."""
+    bound = np.cos(UPRIGHT_MAX_TILT)
+    return tolerance(p.spine_up, (bound, 1.0), margin=bound - RECLINED_SPINE_UP)
+
+
 def _feet_only(p: Posture, body: BodyGeometry) -> np.ndarray:
     """Only the feet touch: 1 on the feet alone, 0.1 on hands and knees with the feet up (`feet_only_margin`).
 
@@ -407,10 +430,41 @@ SKILL_TERMS_OF: dict[str, Callable[[Posture, BodyGeometry], dict[str, np.ndarray
 MOTION_SKILLS = ("crawl", "walk")
 
 
-def combine(skill: str, terms: dict[str, np.ndarray]) -> np.ndarray:
-    """A skill's reward from its terms (`SKILL_TERMS_OF`)."""
-    values = list(terms.values())
-    return values[0] * values[1] if skill in MOTION_SKILLS else _geometric_mean(*values)
+@dataclass(frozen=True)
+class RewardVersion:
+    """One named version of the six skill rewards (module doc). Every version keeps `PASSING_SCORES`."""
+
+    name: str
+    summary: str
+    # skill -> the terms that meet it instead of its own conditions: the skill is the larger of the two
+    alternatives: dict[str, tuple[str, ...]]
+
+
+REWARD_VERSIONS: dict[str, RewardVersion] = {
+    "v1": RewardVersion("v1", "the first campaign's skill rewards", {}),
+    "v2": RewardVersion("v2", "v1, with roll_over also met upright, kneel also by crouch and crouch also by stand",
+                        {"roll_over": ("upright",), "kneel": ("crouch",), "crouch": ("stand",)}),  # fmt: skip
+}
+DEFAULT_REWARDS = "v1"  # the first campaign's results and the golden test CSVs were made on it
+
+
+def reward_version(name: str) -> RewardVersion:
+    """The reward version called `name`; unknown names raise a ValueError listing the valid ones."""
+    try:
+        return REWARD_VERSIONS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown reward version {name!r}; valid: {', '.join(REWARD_VERSIONS)}") from None
+
+
+def combine(skill: str, terms: dict[str, np.ndarray], version: str = DEFAULT_REWARDS) -> np.ndarray:
+    """A skill's reward from its terms (`skill_terms_of`) under reward version `version`: its own conditions
+    combined, then the larger of that and each of the version's alternatives for the skill."""
+    alternatives = reward_version(version).alternatives.get(skill, ())
+    values = [value for name, value in terms.items() if name not in alternatives]
+    value = values[0] * values[1] if skill in MOTION_SKILLS else _geometric_mean(*values)
+    for name in alternatives:
+        value = np.maximum(value, terms[name])
+    return value
 
 
 def roll_over_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
@@ -447,8 +501,26 @@ SKILLS_OF_POSTURE: dict[str, Callable[[Posture, BodyGeometry], np.ndarray]] = {
 }
 
 
-def skill_rewards_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[str, np.ndarray]:
-    """All six skill rewards of a posture, in `SKILL_NAMES` order (crawl and walk reuse kneel and stand)."""
+def skill_terms_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, version: str = DEFAULT_REWARDS
+                   ) -> dict[str, dict[str, np.ndarray]]:  # fmt: skip
+    """Every skill's terms of a posture under reward version `version`, in `SKILL_NAMES` order: v1's conditions
+    (`SKILL_TERMS_OF`), and under v2 the alternatives that may meet a skill instead (roll_over's "upright"; kneel's
+    "crouch" and crouch's "stand": that later skill's reward)."""
+    reward_version(version)
+    terms = {skill: function(p, body) for skill, function in SKILL_TERMS_OF.items()}
+    if version == "v2":
+        terms["roll_over"]["upright"] = _upright_off_the_back(p)
+        terms["crouch"]["stand"] = combine("stand", terms["stand"])
+        terms["kneel"]["crouch"] = combine("crouch", terms["crouch"], version)
+    return terms
+
+
+def skill_rewards_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY, version: str = DEFAULT_REWARDS
+                     ) -> dict[str, np.ndarray]:  # fmt: skip
+    """All six skill rewards of a posture, in `SKILL_NAMES` order, under reward version `version` (v1: crawl and
+    walk reuse kneel and stand)."""
+    if version != "v1":
+        return {skill: combine(skill, terms, version) for skill, terms in skill_terms_of(p, body, version).items()}
     kneel, stand = kneel_of(p, body), stand_of(p, body)
     return {
         "roll_over": roll_over_of(p, body),
@@ -460,16 +532,15 @@ def skill_rewards_of(p: Posture, body: BodyGeometry = DEFAULT_GEOMETRY) -> dict[
     }
 
 
-def skill_rewards(state: RobotState) -> dict[str, np.ndarray]:
+def skill_rewards(state: RobotState, version: str = DEFAULT_REWARDS) -> dict[str, np.ndarray]:
     """All six skill rewards (N,) of a state, in `SKILL_NAMES` order, for its robot model's geometry (the posture is
-    measured once)."""
+    measured once), under reward version `version`."""
     body = body_geometry(state.robot)
-    return skill_rewards_of(posture(state, body), body)
+    return skill_rewards_of(posture(state, body), body, version)
 
 
-def skill_terms(state: RobotState) -> dict[str, dict[str, np.ndarray]]:
-    """Every skill's terms (N,) of a state (`SKILL_TERMS_OF`), for its robot model's geometry: which condition of a
+def skill_terms(state: RobotState, version: str = DEFAULT_REWARDS) -> dict[str, dict[str, np.ndarray]]:
+    """Every skill's terms (N,) of a state (`skill_terms_of`), for its robot model's geometry: which condition of a
     skill holds and which does not, in the states robots reach."""
     body = body_geometry(state.robot)
-    p = posture(state, body)
-    return {skill: terms(p, body) for skill, terms in SKILL_TERMS_OF.items()}
+    return skill_terms_of(posture(state, body), body, version)

@@ -30,6 +30,11 @@ The five structures (`STRUCTURES`):
 
 Every edge's passing score defaults to the parent skill's `PASSING_SCORES` entry (chosen in `skills`), the same
 convention in every structure.
+
+A structure also names the version of the skill rewards it pays (`rewards`, `skills.REWARD_VERSIONS`; `v1` unless
+told) and its gate (`gate`). The paper's gate is the rule above; `normalized`, an experiment beyond the paper,
+scales each achievement to [0, 1]: `A_ij <- max(A_ij, (R_i - PS_ij) / (1 - PS_ij))`, so a parent at 1.0 unlocks its
+child at full weight whatever the passing score.
 """
 
 from __future__ import annotations
@@ -41,8 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
-from repro.rewards.skills import PASSING_SCORES, SKILL_NAMES, skill_rewards
+from repro.rewards.skills import DEFAULT_REWARDS, PASSING_SCORES, SKILL_NAMES, reward_version, skill_rewards
 from repro.robot.state import RobotState
+
+GATES = ("paper", "normalized")  # how a parent's reward above its passing score becomes the edge's achievement
 
 
 @dataclass(frozen=True)
@@ -60,21 +67,31 @@ class Edge:
 
 @dataclass(frozen=True)
 class RewardStructure:
-    """A DAG of skills: root skills, always active, and passing-score edges. Validated when built.
+    """A DAG of skills: root skills, always active, and passing-score edges, paying the skill rewards of version
+    `rewards` through gate `gate` (module doc). Validated when built.
 
     Raises:
         ValueError: No roots, an unknown skill, a duplicate root or edge, a self-loop, an edge into a root, a
-            passing score outside [0, 1], or a cycle; the message names the problem.
+            passing score outside [0, 1] (below 1 for the normalized gate), a cycle, an unknown reward version or
+            gate; the message names the problem.
     """
 
     name: str
     roots: tuple[str, ...]
     edges: tuple[Edge, ...] = ()
+    rewards: str = DEFAULT_REWARDS  # the skill rewards' version (`repro.rewards.skills.REWARD_VERSIONS`)
+    gate: str = "paper"  # `GATES`
 
     def __post_init__(self):
         object.__setattr__(self, "roots", tuple(self.roots))
         object.__setattr__(self, "edges", tuple(self.edges))
         where = f"reward structure {self.name!r}"
+        try:
+            reward_version(self.rewards)
+        except ValueError as error:
+            raise ValueError(f"{where}: {error}") from None
+        if self.gate not in GATES:
+            raise ValueError(f"{where}: unknown gate {self.gate!r}; valid: {', '.join(GATES)}")
         if not self.roots:
             raise ValueError(f"{where} has no root skill; at least one skill must be active from the first step")
         for skill in self.roots + tuple(s for e in self.edges for s in (e.parent, e.child)):
@@ -94,6 +111,9 @@ class RewardStructure:
             score = edge.passing_score
             if isinstance(score, bool) or not isinstance(score, Real) or not 0.0 <= score <= 1.0:
                 raise ValueError(f"{where}: edge {edge.name} has passing score {score!r}; it must be in [0, 1]")
+            if self.gate == "normalized" and score >= 1.0:
+                raise ValueError(f"{where}: edge {edge.name} has passing score {score!r}; the normalized gate "
+                                 "divides by 1 - passing score, so it must be below 1")  # fmt: skip
         cycle = _find_cycle(self.edges)
         if cycle:
             raise ValueError(f"{where} has a cycle: {' -> '.join(cycle)}")
@@ -108,6 +128,12 @@ class RewardStructure:
     def term_names(self) -> tuple[str, ...]:
         """Names of the reward terms: the root skills, then one `parent->child` per edge."""
         return self.roots + tuple(e.name for e in self.edges)
+
+    def achievement(self, edge: Edge, parent_reward):
+        """What the parent's reward `parent_reward` (a number or an array) is worth on `edge` through the gate, before
+        the running maximum and its floor at 0: `R_i - PS_ij` (the paper's), or that over `1 - PS_ij`."""
+        margin = parent_reward - edge.passing_score
+        return margin if self.gate == "paper" else margin / (1.0 - edge.passing_score)
 
     @property
     def passing_scores(self) -> dict[str, float]:
@@ -220,7 +246,8 @@ def get_structure(name: str) -> RewardStructure:
 
 
 def load_structure(path) -> RewardStructure:
-    """A structure from a JSON file: {"name": ..., "roots": [...], "edges": [[parent, child, passing_score], ...]}.
+    """A structure from a JSON file: {"name": ..., "roots": [...], "edges": [[parent, child, passing_score], ...]},
+    optionally with "rewards" (the skill rewards' version, default v1) and "gate" ("paper" or "normalized").
 
     An edge may leave out its passing score (the parent's `PASSING_SCORES` entry is used) or be an object with
     "parent", "child" and "passing_score". Raises ValueError naming the file and the problem.
@@ -232,10 +259,11 @@ def load_structure(path) -> RewardStructure:
         raise ValueError(f"{path}: cannot read the reward graph: {error}") from None
     except json.JSONDecodeError as error:
         raise ValueError(f"{path}: not valid JSON: {error}") from None
-    expected = {"name", "roots", "edges"}
+    expected = {"name", "roots", "edges", "rewards", "gate"}
     if not isinstance(data, dict) or not {"name", "roots"} <= set(data) or set(data) - expected:
         found = sorted(data) if isinstance(data, dict) else type(data).__name__
-        raise ValueError(f"{path}: a reward graph is an object with keys name, roots, edges; found {found}")
+        raise ValueError(f"{path}: a reward graph is an object with keys name, roots, edges (and optionally rewards, "
+                         f"gate); found {found}")  # fmt: skip
     edges = []
     for k, item in enumerate(data.get("edges", [])):
         if isinstance(item, dict):
@@ -246,7 +274,8 @@ def load_structure(path) -> RewardStructure:
         score = item[2] if len(item) == 3 and item[2] is not None else PASSING_SCORES.get(parent, float("nan"))
         edges.append(Edge(parent, child, score))
     try:
-        return RewardStructure(str(data["name"]), tuple(data["roots"]), tuple(edges))
+        options = {key: data[key] for key in ("rewards", "gate") if key in data}
+        return RewardStructure(str(data["name"]), tuple(data["roots"]), tuple(edges), **options)
     except (ValueError, TypeError) as error:
         raise ValueError(f"{path}: {error}") from None
 
@@ -285,7 +314,7 @@ class RewardEvaluator:
         self._achievement[:, mask] = 0.0
 
     def __call__(self, state: RobotState) -> tuple[np.ndarray, dict]:
-        rewards = skill_rewards(state)
+        rewards = skill_rewards(state, self.structure.rewards)
         return self.evaluate(rewards)
 
     def evaluate(self, rewards: dict[str, np.ndarray]) -> tuple[np.ndarray, dict]:
@@ -304,10 +333,9 @@ class RewardEvaluator:
         elif self._achievement.shape[1] != n:
             raise ValueError(f"state has {n} robots but the evaluator holds {self.num_robots}; call reset() first")
         for k, edge in enumerate(edges):
-            self._achievement[k] = np.maximum(self._achievement[k], rewards[edge.parent] - edge.passing_score)
-        terms = {root: rewards[root] for root in self.structure.roots}
-        for k, edge in enumerate(edges):
-            terms[edge.name] = self._achievement[k] * rewards[edge.child]
+            gained = self.structure.achievement(edge, rewards[edge.parent])
+            self._achievement[k] = np.maximum(self._achievement[k], gained)
+        terms = reward_terms(self.structure, rewards, self._achievement)
         total = sum(terms.values())
         info = {
             "skill_rewards": rewards,
@@ -315,6 +343,16 @@ class RewardEvaluator:
             "reward_terms": terms,
         }
         return total, info
+
+
+def reward_terms(structure: RewardStructure, rewards: dict[str, np.ndarray], achievement: np.ndarray
+                 ) -> dict[str, np.ndarray]:  # fmt: skip
+    """The terms of the total: each root skill's reward, then each edge's A_ij * R_j (`achievement` (E, N) in the
+    order of `structure.edges`); the total is their sum, added in this order."""
+    terms = {root: rewards[root] for root in structure.roots}
+    for k, edge in enumerate(structure.edges):
+        terms[edge.name] = achievement[k] * rewards[edge.child]
+    return terms
 
 
 def as_structure(name_or_structure: str | RewardStructure) -> RewardStructure:

@@ -4,6 +4,10 @@ Poses are written in the state's root frame (+x to the robot's left, +y up the s
 same for every model) and converted to PyBullet's base frame with the simulation's `body_frames[0]`. Joint angles
 differ where the models' limits differ (`POSE_ANGLES`). Lying poses are settled for 1 s with zero torque, so they
 rest as the robot really lies; the others are placed kinematically with their supports touching the ground.
+
+The package keeps what the rewards see of these poses (`repro.rewards.canonical`: their names, what each is for,
+their measured postures, which `repro ladder` reads); test_pose_semantics.py checks that table against the poses
+built here.
 """
 
 from __future__ import annotations
@@ -16,13 +20,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from repro.envs.simulation import Simulation, SimulationConfig
-from repro.rewards.skills import FOOT_BODIES, SEAT_BODIES
+from repro.rewards.canonical import LOOK_ALIKES, MOVING_SPEED_FACTOR, STAGES
+from repro.rewards.skills import CRAWL_SPEED, FOOT_BODIES, REWARD_VERSIONS, SEAT_BODIES, WALK_SPEED
 from repro.robot.joints import JOINT_NAMES
 from repro.robot.state import BODY_NAMES, RobotState, conjugate, multiply
 
 PENETRATION = 0.001  # m; a placed pose sinks this far into the ground so its supports register contact
 SETTLE_STEPS = 60  # control steps (1 s) a lying pose rests with zero torque
-MOVING_SPEED_FACTOR = 1.5  # canonical moving poses go 1.5x the skill's target speed
 SIT_KNEES_UP_HIP_PITCH = 1.9  # rad; thighs forward and up (within both models' limits)
 
 # Joint angles (rad) of the poses whose knees or ankles differ between the models. V2_7's knee bends to 2.16 rad;
@@ -210,19 +214,22 @@ class Poser:
         return self.settle("prone", PRONE_FRAME, self.angles(shoulder_roll=0.3))
 
 
-def canonical_poses(poser: Poser, crawl_speed: float, walk_speed: float) -> dict[str, Pose]:
-    """Every canonical pose by name; the moving ones go forward (+x world) at 1.5x the skill's target speed."""
+def canonical_poses(poser: Poser) -> dict[str, Pose]:
+    """Every stage of the developmental path by name (`canonical.STAGES`); the moving ones go forward (+x world) at
+    `MOVING_SPEED_FACTOR` times the skill's target speed."""
     forward = np.array([1.0, 0.0, 0.0])
     poses = [
         poser.supine(),
         poser.prone(),
         poser.hands_and_knees(),
-        poser.hands_and_knees(MOVING_SPEED_FACTOR * crawl_speed * forward),
+        poser.hands_and_knees(MOVING_SPEED_FACTOR * CRAWL_SPEED * forward),
         poser.crouch(),
         poser.standing(),
-        poser.standing(MOVING_SPEED_FACTOR * walk_speed * forward),
+        poser.standing(MOVING_SPEED_FACTOR * WALK_SPEED * forward),
     ]
-    return {pose.name: pose for pose in poses}
+    built = {pose.name: pose for pose in poses}
+    assert tuple(built) == STAGES, tuple(built)
+    return built
 
 
 def make_random_state(n: int, seed: int = 0) -> RobotState:
@@ -272,6 +279,16 @@ def poser(sim):
 
 @pytest.fixture(scope="module")
 def poses(poser):
-    from repro.rewards.skills import CRAWL_SPEED, WALK_SPEED
+    return canonical_poses(poser)
 
-    return canonical_poses(poser, CRAWL_SPEED, WALK_SPEED)
+
+@pytest.fixture(scope="module")
+def look_alike_poses(poser):
+    """Every look-alike of `canonical.LOOK_ALIKES` by name."""
+    return {name: getattr(poser, name)() for name in LOOK_ALIKES}
+
+
+@pytest.fixture(scope="module", params=list(REWARD_VERSIONS))
+def version(request):
+    """Each version of the skill rewards (the pose tests hold under every one)."""
+    return request.param

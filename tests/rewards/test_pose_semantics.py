@@ -1,5 +1,6 @@
 """Skill rewards on canonical poses of each real model in PyBullet: each is high in its own pose, clearly lower in
-the poses before it, has a gradient from them; each model's body geometry in skills.py is re-measured."""
+the poses before it, has a gradient from them, under every reward version; each model's body geometry in skills.py
+and its canonical postures in canonical.py are re-measured."""
 
 from __future__ import annotations
 
@@ -9,19 +10,13 @@ import numpy as np
 import pytest
 from robot_states import stack_states
 
+from repro.rewards import canonical
 from repro.rewards import skills as S
+from repro.rewards.canonical import OWN_POSE
 from repro.rewards.skills import Posture
 from repro.robot.state import BODY_NAMES, body_axis
 
-# The pose each skill is about, and the poses a robot passes through before it (the developmental order).
-OWN_POSE = {
-    "roll_over": "prone",
-    "kneel": "hands_and_knees",
-    "crouch": "crouch",
-    "crawl": "crawling",
-    "stand": "standing",
-    "walk": "walking",
-}
+# The poses a robot passes through before each skill's own pose (`OWN_POSE`; the developmental order).
 EARLIER_POSES = {
     "roll_over": ("supine",),
     "kneel": ("supine", "prone"),
@@ -50,8 +45,8 @@ def geometry(sim):
 
 
 @pytest.fixture(scope="module")
-def rewards(poses):
-    return {name: S.skill_rewards(pose.state) for name, pose in poses.items()}
+def rewards(poses, version):
+    return {name: S.skill_rewards(pose.state, version) for name, pose in poses.items()}
 
 
 def test_canonical_poses_touch_as_intended(poses):
@@ -113,7 +108,8 @@ def test_states_name_their_model_and_get_its_geometry(poses, sim):
 
 @pytest.mark.parametrize("skill", S.SKILL_NAMES)
 def test_high_in_own_pose_lower_before(skill, rewards):
-    """A skill's reward is high in its own pose and clearly lower (below its passing score) in every earlier pose."""
+    """A skill's reward is high in its own pose and clearly lower (below its passing score) in every earlier pose
+    (standing still is not walking)."""
     own = rewards[OWN_POSE[skill]][skill][0]
     assert own >= OWN_MIN and own > S.PASSING_SCORES[skill]
     for earlier in EARLIER_POSES[skill]:
@@ -122,8 +118,8 @@ def test_high_in_own_pose_lower_before(skill, rewards):
         assert value <= own - CLEAR_GAP, (earlier, value)
 
 
-# Poses that share some features with a skill but are not it: none may pass that skill.
-LOOK_ALIKES = {
+# Poses that share some features with a skill but are not it (`canonical.LOOK_ALIKES`): none may pass that skill.
+NOT_PASSED = {
     "sitting": ("crouch", "kneel", "stand"),  # upright torso, thighs forward and together, but no squat
     "sitting_knees_up": ("crouch", "kneel", "stand"),  # a squat's legs and feet, but on the seat
     "kneeling_upright": ("kneel", "crouch", "stand"),  # on the knees, but no hands down and no feet under
@@ -131,13 +127,35 @@ LOOK_ALIKES = {
 }
 
 
-@pytest.mark.parametrize("pose_name", list(LOOK_ALIKES))
-def test_look_alike_poses_do_not_pass(pose_name, poser):
+@pytest.mark.parametrize("pose_name", list(NOT_PASSED))
+def test_look_alike_poses_do_not_pass(pose_name, look_alike_poses, version):
     """Sitting, kneeling upright and lying on the side stay below the passing scores of the skills they resemble."""
-    pose = getattr(poser, pose_name)()
-    rewards = S.skill_rewards(pose.state)
-    for skill in LOOK_ALIKES[pose_name]:
+    rewards = S.skill_rewards(look_alike_poses[pose_name].state, version)
+    for skill in NOT_PASSED[pose_name]:
         assert rewards[skill][0] < S.PASSING_SCORES[skill], (skill, rewards[skill][0])
+
+
+def test_canonical_postures_are_measured(poses, look_alike_poses, sim):
+    """canonical.py's postures are those of the poses built here (within 5 mm or 0.005 of a direction cosine;
+    contacts exactly), so `repro ladder`'s skill rewards are the simulator's within 0.01, under every version."""
+    built = {**poses, **look_alike_poses}
+    assert tuple(built) == canonical.CANONICAL_POSES
+    robot = sim.model.name
+    measured = {name: S.posture(pose.state) for name, pose in built.items()}
+    stored = canonical.canonical_postures(robot)
+    fresh = canonical.measured_source({robot: measured})
+    for name in canonical.CANONICAL_POSES:
+        for field in canonical.POSTURE_FIELDS:
+            new, old = getattr(measured[name], field)[0], getattr(stored[name], field)[0]
+            exact = getattr(measured[name], field).dtype == bool or field.endswith("contacts")
+            assert new == old if exact else abs(new - old) <= 0.005, (
+                f"{robot} {name}.{field}: measured {new}, canonical.py has {old}; the new rows:\n{fresh}")
+        body = S.body_geometry(robot)
+        for version in S.REWARD_VERSIONS:
+            ours = S.skill_rewards_of(stored[name], body, version)
+            theirs = S.skill_rewards(built[name].state, version)
+            for skill in S.SKILL_NAMES:
+                assert ours[skill][0] == pytest.approx(theirs[skill][0], abs=0.01), (robot, name, version, skill)
 
 
 def _blend(a: Posture, b: Posture, t: float) -> Posture:
@@ -150,12 +168,13 @@ def _blend(a: Posture, b: Posture, t: float) -> Posture:
 
 
 @pytest.mark.parametrize("skill", S.SKILL_NAMES)
-def test_gradient_from_parent_poses(skill, poses, geometry):
+def test_gradient_from_parent_poses(skill, poses, geometry, version):
     """From each pose that unlocks a skill, its reward is not flat: above 0.01 and rising toward the skill's pose."""
     target = S.posture(poses[OWN_POSE[skill]].state)
     for parent in PARENT_POSES[skill]:
         start = S.posture(poses[parent].state)
-        path = [S.SKILLS_OF_POSTURE[skill](_blend(start, target, t), geometry)[0] for t in np.linspace(0, 1, 11)]
+        path = [S.skill_rewards_of(_blend(start, target, t), geometry, version)[skill][0]
+                for t in np.linspace(0, 1, 11)]  # fmt: skip
         path = np.array(path)
         assert path[0] > NOT_FLAT, parent
         assert path[1] > path[0], parent
@@ -163,33 +182,34 @@ def test_gradient_from_parent_poses(skill, poses, geometry):
         assert path[-1] >= OWN_MIN
 
 
-def test_real_states_vectorize(poses):
+def test_real_states_vectorize(poses, version):
     """Skill rewards of the canonical poses stacked into one state equal those of each pose alone."""
     states = [pose.state for pose in poses.values()]
-    together = S.skill_rewards(stack_states(states))
+    together = S.skill_rewards(stack_states(states), version)
     for i, state in enumerate(states):
-        alone = S.skill_rewards(state)
+        alone = S.skill_rewards(state, version)
         for skill in S.SKILL_NAMES:
             assert together[skill][i] == alone[skill][0]
 
 
-def test_skill_terms_say_which_condition_is_missing(poses):
+def test_skill_terms_say_which_condition_is_missing(poses, version):
     """Each skill's terms combine to its reward; lying prone, kneel misses exactly its two heights (0.1 each, the
     margin's value) and faces the ground; on hands and knees every kneel term holds."""
     for pose in poses.values():
-        terms, rewards = S.skill_terms(pose.state), S.skill_rewards(pose.state)
+        terms, rewards = S.skill_terms(pose.state, version), S.skill_rewards(pose.state, version)
         assert tuple(terms) == S.SKILL_NAMES
         for skill in S.SKILL_NAMES:
             assert all(0.0 <= t[0] <= 1.0 for t in terms[skill].values())
-            assert S.combine(skill, terms[skill])[0] == pytest.approx(rewards[skill][0], abs=1e-12)
-    prone = S.skill_terms(poses["prone"].state)["kneel"]
+            assert S.combine(skill, terms[skill], version)[0] == pytest.approx(rewards[skill][0], abs=1e-12)
+    prone = S.skill_terms(poses["prone"].state, version)["kneel"]
     assert prone["faces_ground"][0] == pytest.approx(1.0)
     assert prone["pelvis_height"][0] == pytest.approx(S.VALUE_AT_MARGIN, abs=0.03)
     assert prone["shoulder_height"][0] == pytest.approx(S.VALUE_AT_MARGIN, abs=0.03)
-    assert min(t[0] for t in S.skill_terms(poses["hands_and_knees"].state)["kneel"].values()) >= 0.9
+    assert min(t[0] for name, t in S.skill_terms(poses["hands_and_knees"].state, version)["kneel"].items()
+               if name not in S.reward_version(version).alternatives.get("kneel", ())) >= 0.9  # fmt: skip
 
 
-def test_canonical_poses_get_their_own_names(poses, poser):
+def test_canonical_poses_get_their_own_names(poses, look_alike_poses):
     """Every canonical pose and look-alike is named as what it is (moving poses by their pose)."""
     from repro.rewards.poses import pose_names
 
@@ -198,5 +218,5 @@ def test_canonical_poses_get_their_own_names(poses, poser):
     named = {name: pose_names(pose.state)[0] for name, pose in poses.items()}
     assert named == expected
     for look_alike in ("sitting", "kneeling_upright", "on_the_side"):
-        assert pose_names(getattr(poser, look_alike)().state) == [look_alike]
-    assert pose_names(poser.sitting_knees_up().state) == ["sitting"]
+        assert pose_names(look_alike_poses[look_alike].state) == [look_alike]
+    assert pose_names(look_alike_poses["sitting_knees_up"].state) == ["sitting"]

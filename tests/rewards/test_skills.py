@@ -258,3 +258,59 @@ def test_geometry_is_the_robot_models():
     with pytest.raises(KeyError, match="no body geometry for robot 'icub-v9'; valid: icub-v2_7, icub-v3"):
         S.body_geometry("icub-v9")
     assert set(S.BODY_GEOMETRY) == set(ROBOTS)  # every model a run can choose has its geometry
+
+
+ON_THE_SIDE = replace(STANDING, spine_up=np.array([0.0]), foot_contact=np.array([False]))
+# skill, base posture, changed fields, expected value under v2 (by hand; v2 is v1 plus its alternatives, module doc)
+V2_TABLE = [
+    ("roll_over", STANDING, {}, 1.0),  # upright: off the back and not on the side (v1: the side's value)
+    ("roll_over", ON_THE_SIDE, {}, V ** ((C45 / (1 + C45)) ** 2)),  # on the side: v1's value, below the pass
+    ("roll_over", HANDS_KNEES, {"facing_up": 1.0, "spine_up": S.RECLINED_SPINE_UP}, V),  # back, chest raised 30 deg
+    ("roll_over", HANDS_KNEES, {"facing_up": 1.0, "spine_up": C30}, 1.0),  # sitting up, reclined 30 deg
+    ("roll_over", HANDS_KNEES, {}, 1.0),
+    ("kneel", HANDS_KNEES, {}, 1.0),
+    ("kneel", CROUCH, {}, 1.0),  # met by crouch
+    ("kneel", STANDING, {}, 1.0),  # met by crouch, met by stand
+    ("kneel", HANDS_KNEES, {"pelvis_height": G.prone_pelvis_height}, V**0.25),  # v1's value: crouch is lower
+    ("crouch", CROUCH, {}, 1.0),
+    ("crouch", STANDING, {}, 1.0),  # met by stand (v1: V ** 0.2, thighs vertical)
+    ("crouch", CROUCH, {"seat_contact": True}, V**0.2),  # on the seat: neither crouch nor stand
+    ("crawl", STANDING, {"forward_speed": S.CRAWL_SPEED}, None),  # v1's: standing is not crawling
+    ("stand", CROUCH, {}, None),
+    ("walk", STANDING, {}, V),  # standing still is not walking
+]
+
+
+@pytest.mark.parametrize("skill, base, changes, expected", V2_TABLE)
+def test_v2_skill_table(skill, base, changes, expected):
+    """Under v2 roll_over is also met upright, kneel by crouch and crouch by stand; the rest is v1 (None: v1's)."""
+    posture = replace(base, **{name: np.atleast_1d(value) for name, value in changes.items()})
+    value = S.skill_rewards_of(posture, G, "v2")[skill][0]
+    assert value == pytest.approx(S.skill_rewards_of(posture, G)[skill][0] if expected is None else expected, abs=1e-12)
+
+
+def test_v2_only_adds_alternatives_to_v1():
+    """Over random postures v2 is v1 where a skill has no alternative, and at least v1 where it has (a maximum),
+    in [0, 1]; its terms combine to its rewards."""
+    postures = random_postures(2000, seed=1)
+    v1, v2 = S.skill_rewards_of(postures), S.skill_rewards_of(postures, G, "v2")
+    alternatives = S.reward_version("v2").alternatives
+    assert set(alternatives) == {"roll_over", "kneel", "crouch"}
+    for skill in S.SKILL_NAMES:
+        assert np.all((v2[skill] >= 0) & (v2[skill] <= 1))
+        if skill in alternatives:
+            assert np.all(v2[skill] >= v1[skill]) and np.any(v2[skill] > v1[skill])
+        else:
+            np.testing.assert_array_equal(v2[skill], v1[skill])
+    terms = S.skill_terms_of(postures, G, "v2")
+    for skill in S.SKILL_NAMES:
+        np.testing.assert_array_equal(S.combine(skill, terms[skill], "v2"), v2[skill])
+
+
+def test_v1_is_the_default_and_unknown_versions_raise(random_state):
+    """Without a version the skills are v1's (byte for byte); an unknown version raises listing the valid ones."""
+    state = random_state(5)
+    default, v1 = S.skill_rewards(state), S.skill_rewards(state, "v1")
+    assert S.DEFAULT_REWARDS == "v1" and all(np.array_equal(default[k], v1[k]) for k in S.SKILL_NAMES)
+    with pytest.raises(ValueError, match="unknown reward version 'v3'; valid: v1, v2"):
+        S.skill_rewards(state, "v3")

@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from robot_states import select_robots
 
 from repro.rewards import skills as S
-from repro.rewards.structures import STRUCTURES, Edge, RewardEvaluator, RewardStructure, get_structure, make_reward
+from repro.rewards.structures import (
+    STRUCTURES,
+    Edge,
+    RewardEvaluator,
+    RewardStructure,
+    get_structure,
+    load_structure,
+    make_reward,
+)
 
 PS = S.PASSING_SCORES
 
@@ -280,3 +292,65 @@ def test_evaluator_inputs_must_share_one_shape():
     rewards = {skill: np.zeros(3) for skill in S.SKILL_NAMES} | {"walk": np.zeros(2)}
     with pytest.raises(ValueError, match=r"must all have shape \(3,\); got \{'walk': \(2,\)\}"):
         make_reward("graph").evaluate(rewards)
+
+
+def test_a_structure_names_its_reward_version_and_gate():
+    """A structure pays v1 through the paper's gate unless told; unknown versions and gates raise naming the valid
+    ones, and the normalized gate refuses a passing score of 1 (it divides by 1 - score)."""
+    graph = get_structure("graph")
+    assert (graph.rewards, graph.gate) == ("v1", "paper")
+    assert dataclasses.replace(graph, rewards="v2", gate="normalized").rewards == "v2"
+    with pytest.raises(ValueError, match="reward structure 'graph': unknown reward version 'v9'; valid: v1, v2"):
+        dataclasses.replace(graph, rewards="v9")
+    with pytest.raises(ValueError, match="unknown gate 'soft'; valid: paper, normalized"):
+        dataclasses.replace(graph, gate="soft")
+    with pytest.raises(ValueError, match="normalized gate divides by 1 - passing score"):
+        RewardStructure("bad", ("roll_over",), (Edge("roll_over", "kneel", 1.0),), gate="normalized")
+
+
+def test_the_evaluator_pays_its_structures_reward_version(random_state):
+    """Evaluated on a state, a structure's skill rewards are those of its version (v2 differs from v1 somewhere)."""
+    state = random_state(64)
+    paid = {}
+    for version in S.REWARD_VERSIONS:
+        _, info = make_reward(dataclasses.replace(get_structure("graph"), rewards=version))(state)
+        expected = S.skill_rewards(state, version)
+        assert all(np.array_equal(info["skill_rewards"][k], expected[k]) for k in S.SKILL_NAMES)
+        paid[version] = info["skill_rewards"]
+    assert any(not np.array_equal(paid["v1"][k], paid["v2"][k]) for k in S.SKILL_NAMES)
+
+
+def test_the_normalized_gate_scales_achievements_to_one():
+    """With the normalized gate, A_ij = max(A_ij, (R_i - PS_ij) / (1 - PS_ij)): roll_over at 0.9 over its 0.8 is
+    worth 0.5, at 1.0 the whole 1; the total is still the roots plus A_ij * R_j."""
+    structure = RewardStructure("n", ("roll_over",), (Edge("roll_over", "kneel", 0.8),), gate="normalized")
+    evaluator = make_reward(structure)
+    low = {"roll_over": np.array([0.9, 0.5]), "kneel": np.array([0.4, 0.4])}
+    total, info = evaluator.evaluate(low)
+    np.testing.assert_allclose(info["achievements"]["roll_over->kneel"], [0.5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(total, [0.9 + 0.5 * 0.4, 0.5], atol=1e-12)
+    _, info = evaluator.evaluate({"roll_over": np.array([1.0, 0.7]), "kneel": np.array([0.4, 0.4])})
+    np.testing.assert_allclose(info["achievements"]["roll_over->kneel"], [1.0, 0.0], atol=1e-12)
+
+
+def test_a_reward_graph_file_may_name_its_version_and_gate(tmp_path):
+    """A reward-graph JSON may set "rewards" and "gate"; without them it pays v1 through the paper's gate."""
+    path = tmp_path / "g.json"
+    path.write_text(json.dumps({"name": "g", "roots": ["roll_over"], "edges": [["roll_over", "kneel"]],
+                                "rewards": "v2", "gate": "normalized"}))  # fmt: skip
+    loaded = load_structure(path)
+    assert (loaded.rewards, loaded.gate, loaded.edges[0].passing_score) == ("v2", "normalized", PS["roll_over"])
+    path.write_text(json.dumps({"name": "g", "roots": ["roll_over"], "rewards": "v7"}))
+    with pytest.raises(ValueError, match="unknown reward version 'v7'") as error:
+        load_structure(path)
+    assert str(path) in str(error.value)
+
+
+def test_the_committed_normalized_gate_graph_is_the_paper_graph_but_for_its_gate():
+    """reward_graphs/graph_normalized_gate.json (an experiment beyond the paper) is the paper's graph, edges and
+    passing scores included, with the normalized gate."""
+    path = Path(__file__).resolve().parents[2] / "reward_graphs" / "graph_normalized_gate.json"
+    loaded, paper = load_structure(path), get_structure("graph")
+    assert loaded.gate == "normalized" and loaded.rewards == paper.rewards
+    assert (loaded.roots, loaded.edges) == (paper.roots, paper.edges)
+    assert loaded.name not in STRUCTURES
