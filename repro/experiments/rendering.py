@@ -15,6 +15,7 @@ import torch
 from repro.errors import CheckpointError
 from repro.experiments.presets import PPOSettings, Preset
 from repro.experiments.registry import EXPERIMENTS, Experiment
+from repro.experiments.runs import ADDED_FIELDS
 from repro.results import ResultsError, parse_run_folder, read_run, record_poses
 from repro.rewards.structures import Edge, RewardStructure, make_reward
 
@@ -45,6 +46,7 @@ def _preset(fields: dict[str, Any]) -> Preset:
     values = {k: v for k, v in fields.items() if k in known}
     values["units"] = tuple(values["units"])
     values["ppo"] = PPOSettings(**values["ppo"])
+    values.setdefault("physics", ADDED_FIELDS["preset.physics"])  # a run recorded before physics had names
     return Preset(**values)
 
 
@@ -57,7 +59,9 @@ def _experiment(name: str, fields: dict[str, Any]) -> Experiment:
     reward = values.get("reward")
     if isinstance(reward, dict):
         values["reward"] = RewardStructure(reward["name"], tuple(reward["roots"]),
-                                           tuple(Edge(**edge) for edge in reward["edges"]))  # fmt: skip
+                                           tuple(Edge(**edge) for edge in reward["edges"]),
+                                           rewards=reward.get("rewards", ADDED_FIELDS["reward.rewards"]),
+                                           gate=reward.get("gate", ADDED_FIELDS["reward.gate"]))  # fmt: skip
     return Experiment(**values)
 
 
@@ -140,7 +144,7 @@ def _play(player, plan, seed: int, steps: int, stochastic: bool, render: bool, t
         for skill in improved:
             played.best[skill] = float(rewards[skill])
         if terms and improved:
-            of_state = skill_terms(env.state)
+            of_state = skill_terms(env.state, plan.reward.rewards)
             played.terms.update({s: {t: float(v[0]) for t, v in of_state[s].items()} for s in improved})
         if terms:
             played.final_pose = pose_names(env.state)[0]
