@@ -1,6 +1,7 @@
 """`repro bench`: simulation throughput of this build against a naive PyBullet setup, on this machine, in one run.
 
-Every figure is control steps per second (60 Hz control, 4 physics substeps of 1/240 s), for robots lying on the
+Every figure is control steps per second (60 Hz control; this build's rows run the default physics,
+`SimulationConfig()`, named in the table's header; the naive rows 4 substeps of 1/240 s), for robots lying on the
 ground under zero action (contact-heavy, the hard case) and under uniform random actions:
 
 (a)  naive: the iCub URDF from `icub-models` loaded as-is with PyBullet's default settings (no self-collision, no
@@ -12,8 +13,11 @@ ground under zero action (contact-heavy, the hard case) and under uniform random
      self-collision on.
 (c)  the vector env with 1 worker and with W workers, the same N robots (robot-steps per second, all robots).
 
-Also: shared memory against pipes for the vector env, where the single robot's step time goes, the learner's share
-of wall time in a short training at the `cpu` preset, and peak memory per robot (worker peak RSS / robots).
+Also: shared memory against pipes for the vector env, where the single robot's step time goes, and a short training
+at the `cpu` preset (its robots flailing, PPO included, through rl_games as `repro run` drives it) run twice in the
+same bench: under the old physics (`OLD_PHYSICS`, 240 Hz x 4 substeps) and under the default one (`new_physics()`);
+`train_new_over_old` is their quotient (1.0 while the default is the old step). The training runs give the learner's
+share of wall time and the workers' peak memory per robot at the preset's robots per worker (peak RSS / robots).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from repro.envs.physics import SimulationConfig
 from repro.machine import cpuinfo
 from repro.rewards.structures import DEFAULT_STRUCTURE, make_reward
 
@@ -50,10 +55,23 @@ TARGET_WORKER_SCALING = 1.8  # (c) 2 workers / (c) 1 worker
 TARGET_MEMORY_PER_ROBOT = 40.0  # MB
 TARGET_TRAIN_OVER_NAIVE = 1.2  # robot-steps/s of cpu-preset training (PPO included) / (a) contact
 TARGET_LEARNER_SHARE = 0.2  # of training wall time
+TARGET_TRAIN_NEW_OVER_OLD = 1.6  # cpu-preset training robot-steps/s, default physics over the old (issue 37)
+# The physics of every run before issue 37: 240 Hz, 4 substeps per 60 Hz control step, the rest as the default.
+OLD_PHYSICS = SimulationConfig(physics_dt=1.0 / 240.0, substeps=4)
 BATCH_ROBOTS = 16  # robots of the in-process batch row (a cpu-preset worker's share)
 QUICK_BATCH_ROBOTS = 2
 CASES = ("contact", "random")
 BUSY_LOAD = 0.5  # 1-minute load average above which the table warns that other work shared the cores
+
+
+def new_physics() -> SimulationConfig:
+    """The physics under test: `SimulationConfig()`, whatever the default is when the bench runs."""
+    return SimulationConfig()
+
+
+def physics_name(config: SimulationConfig) -> str:
+    """A `SimulationConfig`'s time step as "240 Hz x 4" (physics rate x substeps per control step)."""
+    return f"{1.0 / config.physics_dt:.0f} Hz x {config.substeps}"
 
 
 def bench_env_config():
@@ -308,11 +326,27 @@ def _epoch_timer():
     return EpochTimer()
 
 
-def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOCHS) -> dict[str, Any]:
-    """The learner's share of wall time in a short rl_games training at the `cpu` preset (paper network).
+def with_physics(plan, physics: SimulationConfig):
+    """`plan` with its simulation's time step and physics settings those of `physics` (a `SimulationConfig`); its
+    robot model and settling (the preset's) are kept. The plan is frozen and derives its env once: the bench sets
+    the derived field as the plan's own `__post_init__` does."""
+    import dataclasses
+
+    own = plan.env.simulation
+    simulation = dataclasses.replace(physics, robot=own.robot, settle_steps=own.settle_steps, render=own.render)
+    plan = dataclasses.replace(plan)
+    object.__setattr__(plan, "env", dataclasses.replace(plan.env, simulation=simulation))
+    return plan
+
+
+def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOCHS,
+                    physics: SimulationConfig | None = None) -> dict[str, Any]:  # fmt: skip
+    """A short rl_games training at the `cpu` preset (paper network): robot-steps/s, PPO included, the learner's
+    share of wall time, and the workers' peak memory per robot at the preset's robots per worker.
 
     The robots flail at full torque from the first step (the `no-clamp` experiment): a training episode's first
     epochs under the clamp's low torque, robots lying still, would time the cheapest part of the episode only.
+    `physics` (a `SimulationConfig`, default `new_physics()`) sets the time step (`with_physics`).
     """
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
@@ -325,12 +359,14 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     timer = _epoch_timer()
     with tempfile.TemporaryDirectory() as folder:
         plan = RunPlan(EXPERIMENTS.get_experiment(LEARNER_EXPERIMENT), preset, seed=0, results_dir=Path(folder))
+        plan = with_physics(plan, new_physics() if physics is None else physics)
         params = rl_games_params(plan)
         params["config"].update(max_epochs=epochs, train_dir=folder, env_name=BENCH_ENV_NAME)
         runner = Runner(algo_observer=timer)
         with contextlib.redirect_stdout(io.StringIO()):  # rl_games prints its config and every epoch
             runner.load({"params": params})
             runner.run({"train": True, "play": False, "checkpoint": None, "sigma": None})
+        peaks = [peak_rss_mb(pid) for pid in timer.algo.vec_env.env.worker_pids]
         timer.algo.vec_env.close()
     counted = timer.epochs[1:] or timer.epochs  # the first epoch carries one-time setup
     env_s, update_s, total_s = (sum(column) for column in zip(*counted, strict=True))
@@ -340,7 +376,10 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
             "horizon_length": preset.horizon_length, "minibatch_size": preset.minibatch_size,
             "mini_epochs": preset.ppo.mini_epochs, "epochs_counted": len(counted), "env_step_s": env_s,
             "update_s": update_s, "total_s": total_s, "learner_share": 1.0 - env_s / total_s,
-            "robot_steps_per_s": robot_steps / total_s,
+            "robot_steps_per_s": robot_steps / total_s, "physics": physics_name(plan.env.simulation),
+            "physics_dt": plan.env.simulation.physics_dt, "substeps": plan.env.simulation.substeps,
+            "robots_per_worker": [len(r) for r in timer.algo.vec_env.env.slices], "worker_peak_rss_mb": peaks,
+            "memory_per_robot_mb": sum(peaks) / preset.num_robots,
             "source": "repro.experiments.training.rl_games_params(cpu preset) run through rl_games Runner"}  # fmt: skip
 
 
@@ -375,7 +414,8 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         ("vector_1", lambda: measure_vector(1, robots, seconds)),
         (f"vector_{workers}", lambda: measure_vector(workers, robots, seconds)),
         (f"vector_{workers}_pipe", lambda: measure_vector(workers, robots, seconds, "pipe", cases=("random",))),
-        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs)),
+        ("learner_old_physics", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS)),
+        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs, new_physics())),
     ]
     for name, measure in steps:
         log(f"  measuring {name} ...", flush=True)
@@ -401,7 +441,11 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         "shm_over_pipe_random": _ratio(rate(many, "random"), rate(f"{many}_pipe", "random")),
         "learner_share": results["learner"]["learner_share"],
         "train_over_naive": _ratio(results["learner"]["robot_steps_per_s"], rate("naive", "contact")),
+        "train_new_over_old": _ratio(
+            results["learner"]["robot_steps_per_s"], results["learner_old_physics"]["robot_steps_per_s"]
+        ),
         "memory_per_robot_mb": memory,
+        "memory_per_robot_mb_cpu_preset": results["learner"]["memory_per_robot_mb"],
     }
     ratios = results["ratios"]
     results["targets"] = {
@@ -409,7 +453,10 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         f"vector_{workers}_over_1_contact": _target(
             ratios[f"vector_{workers}_over_1_contact"], TARGET_WORKER_SCALING if workers == 2 else None, ">="
         ),
-        "memory_per_robot_mb": _target(memory, TARGET_MEMORY_PER_ROBOT, "<="),
+        "memory_per_robot_mb_cpu_preset": _target(
+            ratios["memory_per_robot_mb_cpu_preset"], TARGET_MEMORY_PER_ROBOT, "<="
+        ),
+        "train_new_over_old": _target(ratios["train_new_over_old"], TARGET_TRAIN_NEW_OVER_OLD, ">="),
         "train_over_naive": _target(ratios["train_over_naive"], TARGET_TRAIN_OVER_NAIVE, ">="),
         "learner_share": _target(ratios["learner_share"], TARGET_LEARNER_SHARE, "<="),
     }
@@ -436,9 +483,11 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         (f"(c) vector env, {workers} workers, {robots} robots", f"vector_{workers}", robots),
         ("(c) same, pipes instead of shared memory", f"vector_{workers}_pipe", robots),
     ]
+    old, new = results["learner_old_physics"], results["learner"]
     lines = [
         f"repro bench: {m['cpu']}, {m['cores']} cores, load average {m['load_average_at_start'][0]:.2f} at start",
-        "control steps/s (60 Hz control, 4 substeps); vector rows are all robots together",
+        f"control steps/s (60 Hz control; physics: this build {new['physics']}, (a) 240 Hz x 4); vector rows are all "
+        "robots together",
         f"{'case':50s} {'contact (zero action)':>22s} {'random actions':>15s}",
     ]
     for label, key, _ in rows:
@@ -456,13 +505,16 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         "worker CPU utilization (contact): "
         + ", ".join(f"{k} {results[k]['worker_cpu_utilization']['contact']:.0%}" for k in ("vector_1", many)),
         f"shared memory / pipes: {r['shm_over_pipe_random']:.3f}x",
-        f"peak memory per robot: {r['memory_per_robot_mb']:.1f} MB (target <= {TARGET_MEMORY_PER_ROBOT:.0f} MB)"
-        + _memory_model(results),
-        f"training ({results['learner']['preset']} preset, {results['learner']['robots']} robots flailing "
-        f"({results['learner']['experiment']}), PPO included): "
-        f"{results['learner']['robot_steps_per_s']:.0f} robot-steps/s = {r['train_over_naive']:.2f}x (a) contact "
-        f"(target >= {TARGET_TRAIN_OVER_NAIVE}); learner share {r['learner_share']:.1%} "
+        f"peak memory per robot: {r['memory_per_robot_mb_cpu_preset']:.1f} MB at the {new['preset']} preset's "
+        f"{max(new['robots_per_worker'])} robots per worker (target <= {TARGET_MEMORY_PER_ROBOT:.0f} MB); "
+        f"{r['memory_per_robot_mb']:.1f} MB in the vector rows" + _memory_model(results),
+        f"training ({new['preset']} preset, {new['robots']} robots flailing ({new['experiment']}), {new['workers']} "
+        f"workers, PPO included): {new['robot_steps_per_s']:.0f} robot-steps/s = {r['train_over_naive']:.2f}x (a) "
+        f"contact (target >= {TARGET_TRAIN_OVER_NAIVE}); learner share {r['learner_share']:.1%} "
         f"(target <= {TARGET_LEARNER_SHARE:.0%})",
+        f"training, new physics ({new['physics']}) over old ({old['physics']}): {new['robot_steps_per_s']:.0f} / "
+        f"{old['robot_steps_per_s']:.0f} robot-steps/s = {r['train_new_over_old']:.2f}x (target >= "
+        f"{TARGET_TRAIN_NEW_OVER_OLD})",
         "(b) step time, ms: " + _parts(results["single"]["breakdown_ms"]),
         f"one worker's batch of {results['batch']['robots']} flailing robots: {results['batch']['rate']:.0f} "
         "robot-steps/s; ms per robot-step: " + _parts(results["batch"]["breakdown_ms"]),

@@ -32,10 +32,42 @@ def test_json_has_every_rate_and_ratio(quick_run):
     train = quick_run["learner"]["robot_steps_per_s"]
     assert ratios["train_over_naive"] == pytest.approx(train / rate("naive", "contact"))
     assert set(quick_run["targets"]) == {
-        "single_over_naive_contact", "vector_2_over_1_contact", "memory_per_robot_mb", "train_over_naive",
-        "learner_share",
+        "single_over_naive_contact", "vector_2_over_1_contact", "memory_per_robot_mb_cpu_preset", "train_over_naive",
+        "learner_share", "train_new_over_old",
     }  # fmt: skip
     assert all(isinstance(t["met"], bool) for t in quick_run["targets"].values())
+
+
+def test_training_is_timed_under_the_old_and_the_new_physics(quick_run):
+    """Two training runs of one bench: the old physics (240 Hz x 4) and the default one; `train_new_over_old` is the
+    quotient of their robot-steps/s, and the default run gives the memory per robot at its robots per worker."""
+    from repro.envs.physics import SimulationConfig
+
+    old, new, ratios = quick_run["learner_old_physics"], quick_run["learner"], quick_run["ratios"]
+    assert (old["physics_dt"], old["substeps"], old["physics"]) == (1 / 240, 4, "240 Hz x 4")
+    default = SimulationConfig()
+    assert (new["physics_dt"], new["substeps"]) == (default.physics_dt, default.substeps)
+    for row in (old, new):
+        assert math.isfinite(row["robot_steps_per_s"]) and row["robot_steps_per_s"] > 0
+        assert row["robots_per_worker"] == [2, 2] and len(row["worker_peak_rss_mb"]) == 2
+    for key in ("train_new_over_old", "memory_per_robot_mb_cpu_preset", "vector_2_over_1_contact"):
+        assert math.isfinite(ratios[key]) and ratios[key] > 0
+    assert ratios["train_new_over_old"] == pytest.approx(new["robot_steps_per_s"] / old["robot_steps_per_s"])
+    assert ratios["memory_per_robot_mb_cpu_preset"] == pytest.approx(sum(new["worker_peak_rss_mb"]) / new["robots"])
+
+
+def test_the_physics_swap_keeps_the_plans_robot_and_settling():
+    """`with_physics` changes a plan's time step only: its robot model and settling stay the preset's."""
+    from repro.experiments.plan import RunPlan
+    from repro.experiments.presets import SMOKE
+    from repro.experiments.registry import EXPERIMENTS
+
+    plan = RunPlan(EXPERIMENTS["full"], SMOKE)
+    old = bench.with_physics(plan, bench.OLD_PHYSICS).env.simulation
+    assert (old.physics_dt, old.substeps) == (1 / 240, 4)
+    assert (old.robot, old.settle_steps) == (plan.env.simulation.robot, plan.env.simulation.settle_steps) == (
+        SMOKE.robot, SMOKE.settle_steps)  # fmt: skip
+    assert bench.with_physics(plan, bench.new_physics()).env == plan.env
 
 
 def test_naive_baseline_is_the_as_is_model(quick_run):
