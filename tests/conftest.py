@@ -1,8 +1,9 @@
-"""Pins the CPU kernels of torch, MKL, oneDNN and numpy to AVX2 for the whole suite, before either is imported.
+"""Pins the CPU kernels of torch, MKL, oneDNN and numpy to AVX2 for the whole suite on x86, before either is imported.
 
 Each library picks its kernels by the CPU (AVX2 or AVX-512), and their float rounding differs; training amplifies the
-difference, so the smoke runs' golden CSVs (tests/experiments/golden) would need one set per CPU. Pinned, every
-x86-64 machine with AVX2 runs the same kernels and one set serves them all. Users' runs are not pinned.
+difference. Pinned, every x86-64 CPU with AVX2 runs the AVX2 kernels, yet the smoke runs' CSVs still differ between
+CPU models, so the golden sets (tests/experiments/golden, docs/testing.md) are per CPU model. The pins are x86 ISA
+names: elsewhere (arm64) they are not set. Users' runs are not pinned.
 """
 
 import json
@@ -20,9 +21,16 @@ KERNEL_PINS = {
 _too_late = sorted({"numpy", "torch"} & set(sys.modules))
 if _too_late:
     raise RuntimeError(f"{', '.join(_too_late)} imported before tests/conftest.py could pin the CPU kernels")
-os.environ.update(KERNEL_PINS)
+
+from repro.machine import is_x86  # noqa: E402  (imports neither numpy nor torch: tests/test_layers.py)
+
+if is_x86():
+    os.environ.update(KERNEL_PINS)
 
 import pytest  # noqa: E402  (after the pins: pytest's plugins may import numpy)
+
+GOLDEN_PROPERTY = "golden"  # a test's user property: the line saying which golden set its CSVs were compared with
+_golden_lines: set[str] = set()
 
 
 @pytest.fixture
@@ -43,3 +51,16 @@ def pytest_addoption(parser):
     parser.addoption("--regenerate-golden", action="store_true",
                      help="write the smoke runs' CSVs as tests/experiments/golden (`make golden`), for a change "
                      "meant to change results")  # fmt: skip
+
+
+def pytest_runtest_logreport(report):
+    """Collects the golden-set lines the tests recorded (from xdist's workers too: user properties travel)."""
+    for name, line in report.user_properties:
+        if name == GOLDEN_PROPERTY:
+            _golden_lines.add(line)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """One line at the end of the run: the golden set the smoke CSVs were compared with, or that this CPU has none."""
+    for line in sorted(_golden_lines):
+        terminalreporter.write_line(line)

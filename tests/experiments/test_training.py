@@ -1,10 +1,13 @@
 """Every experiment trains (or deploys) at the smoke preset with real rl_games and PyBullet; resume is exact."""
 
 import dataclasses
+import functools
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -16,22 +19,60 @@ from repro.experiments.plan import RunPlan
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.training import fork, train
-from repro.machine import cpuinfo
+from repro.machine import cpu, is_x86
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
-# The CSVs every experiment writes at smoke, seed 0: a refactor must leave them byte for byte the same, and so must a
-# second run with the same seed (this is the determinism test). Regenerate them (`make golden`) only for a change
-# meant to change results (last: the seat rule of crouch and stand). They depend on the CPU kernels torch, MKL and
-# numpy pick; tests/conftest.py pins them to AVX2, so one set serves every machine with AVX2 or newer of one CPU
-# vendor: an Intel Xeon VM's smoke runs differ from an AMD EPYC VM's even so (vendor-specific library paths, MKL's
-# for one), so each vendor has its set. A CPU model whose runs differ from its vendor's set gets its own folder, named
-# by family and model (an AMD EPYC Zen 4 VM, 25-17, differs from the first EPYC VM's set): create it empty, then
-# `make golden` fills it.
-VENDOR_SET = f"{torch.backends.cpu.get_cpu_capability()}-{cpuinfo('vendor_id') or 'unknown'}"  # e.g. AVX2-GenuineIntel
-MODEL_SET = f"{VENDOR_SET}-{cpuinfo('cpu family')}-{cpuinfo('model')}"  # e.g. AVX2-AuthenticAMD-25-17
+# The CSVs every experiment writes at smoke, seed 0 (docs/testing.md): a refactor must leave them byte for byte the
+# same. Regenerate them (`make golden`) only for a change meant to change results (last: the seat rule of crouch and
+# stand). They depend on the CPU model even with the kernels pinned (tests/conftest.py): an Intel Xeon VM's differ from
+# an AMD EPYC VM's, and a Zen 4 EPYC's (family 25, model 17) from the first EPYC VM's (23-1). So a set is named by the
+# exact identity of the CPU that made it, kernel capability and repro.machine.cpu's key (AVX2-Linux-AuthenticAMD-23-1),
+# and is used on that CPU only. On a CPU with no set the byte comparison is skipped, saying so in one line at the end
+# of the run, and the schema checks still run; instead of the set, a second run of each DETERMINISM_EXPERIMENTS must
+# write the same bytes as the first (the golden comparison covers that where there is a set).
+CPU = cpu()
+THIS_CPU_SET = f"{torch.backends.cpu.get_cpu_capability()}-{CPU.key}"
 GOLDEN_ROOT = Path(__file__).resolve().parent / "golden"
-GOLDEN = GOLDEN_ROOT / (MODEL_SET if (GOLDEN_ROOT / MODEL_SET).is_dir() else VENDOR_SET)
+GOLDEN_SET_VARIABLE = "REPRO_GOLDEN_SET"  # a set's name: compare with it on any CPU; "none": as on a CPU with no set
+NO_SET = "none"
+# Run twice on a CPU with no set: training experiments (rl_games' learner, the worker processes, the physics; a
+# deployment's second run would need the full checkpoint in its folder), each about one smoke run's time
+DETERMINISM_EXPERIMENTS = ("full",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Golden:
+    """The golden set a test session compares the smoke runs' CSVs with."""
+
+    folder: Path | None  # None: no set for this CPU, or forced off (the runs' determinism is checked instead)
+    regenerate: bool  # `make golden`: the runs' CSVs are written into `folder` first
+    line: str  # the one line the session ends with, saying which set was compared (tests/conftest.py prints it)
+
+
+def golden_set(forced: str | None, regenerate: bool = False, this_cpu: str = THIS_CPU_SET,
+               root: Path = GOLDEN_ROOT) -> Golden:  # fmt: skip
+    """This CPU's set, or the one GOLDEN_SET_VARIABLE names (`forced`); never another CPU's set, of the same vendor
+    or not, whose comparison would fail on floats alone. ValueError for a forced set that is not there."""
+    name = forced or this_cpu
+    folder = root / name
+    skipped = "so the byte comparison is skipped (schema and determinism checked)"
+    if forced == NO_SET:
+        if regenerate:
+            raise ValueError(f"{GOLDEN_SET_VARIABLE}={NO_SET} with --regenerate-golden: there is no set to write")
+        have = "committed" if (root / this_cpu).is_dir() else "none yet"
+        return Golden(None, False, f"golden CSVs: {GOLDEN_SET_VARIABLE}={NO_SET} (as on a CPU with no set), {skipped}; "
+                      f"this CPU's set {this_cpu}: {have}")  # fmt: skip
+    if regenerate:
+        return Golden(folder, True, f"golden CSVs: written to {folder} (`make golden`): commit them with the change")
+    if folder.is_dir():
+        why = f"{GOLDEN_SET_VARIABLE}={forced}; this CPU is {this_cpu}" if forced else "this CPU"
+        return Golden(folder, False, f"golden CSVs: compared byte for byte with {folder.name} ({why})")
+    if forced:
+        sets = ", ".join(sorted(p.name for p in root.iterdir() if p.is_dir()))
+        raise ValueError(f"{GOLDEN_SET_VARIABLE}={forced}: no such set in {root} (sets: {sets}; or {NO_SET})")
+    return Golden(None, False, f"golden CSVs: no set for this CPU ({this_cpu}, {CPU.name}), {skipped}; "
+                  "`make golden` makes a set for it")  # fmt: skip
 
 
 def smoke(name, results, seed=0, preset=SMOKE):
@@ -46,12 +87,34 @@ def results(tmp_path_factory):
     return folder
 
 
+@pytest.fixture(scope="module")
+def session_golden(request):
+    try:
+        return golden_set(os.environ.get(GOLDEN_SET_VARIABLE), request.config.getoption("--regenerate-golden"))
+    except ValueError as error:
+        pytest.fail(str(error), pytrace=False)
+
+
 @pytest.fixture
-def regenerate(request):
-    return request.config.getoption("--regenerate-golden")
+def golden(session_golden, record_property):
+    """The golden set; the test records its line, which the session prints once at its end."""
+    record_property("golden", session_golden.line)  # tests/conftest.py's GOLDEN_PROPERTY
+    return session_golden
 
 
-def check_run(results, name, regenerate=False):
+def smoke_run(name, results):
+    """Makes experiment `name`'s smoke run, seed 0, into `results` (a deployment plays the full checkpoint there)."""
+    if EXPERIMENTS[name].is_deployment:
+        from repro.experiments.evaluation import evaluate
+
+        evaluate(smoke(name, results), progress=False)
+    else:
+        train(smoke(name, results), progress=False)
+
+
+def check_run(results, name, golden, rerun=smoke_run):
+    """The run finished with every row the schema asks for; its CSVs are byte-identical to the golden set's or, with no
+    set, to those of the same run made again (`rerun(name, folder)`) for each of DETERMINISM_EXPERIMENTS."""
     loaded = load_results(results, [name])  # validates every file against the schema
     run = loaded.runs[next(iter(loaded.runs))]
     assert run["status"] == "finished" and run["preset"] == "smoke"
@@ -63,9 +126,14 @@ def check_run(results, name, regenerate=False):
     assert len(loaded.epochs) == expected_episodes * epochs_per_episode * 6
     assert episodes["max_reward"].between(0, 1).all()
     run_dir = results / name / "smoke-seed0"
-    if regenerate:
-        write_golden(run_dir, GOLDEN / name)
-    check_golden(run_dir, GOLDEN / name)
+    if golden.regenerate:
+        write_golden(run_dir, golden.folder / name)
+    if golden.folder is not None:
+        check_golden(run_dir, golden.folder / name)
+    elif name in DETERMINISM_EXPERIMENTS:
+        with tempfile.TemporaryDirectory(prefix=f"rerun-{name}-") as again:
+            rerun(name, Path(again))
+            check_same_run(run_dir, Path(again) / name / "smoke-seed0")
 
 
 def write_golden(run_dir, golden_dir):
@@ -87,7 +155,17 @@ def check_golden(run_dir, golden_dir):
             f"{written} differs from {expected}; if the change is meant to change results, `make golden` rewrites them")
 
 
+def check_same_run(run_dir, again_dir):
+    """A second run of the same experiment, preset and seed on this machine wrote the same CSVs, byte for byte."""
+    names = sorted(p.name for p in run_dir.glob("*.csv"))
+    assert names and names == sorted(p.name for p in again_dir.glob("*.csv")), f"{again_dir} has other CSVs"
+    for name in names:
+        assert (again_dir / name).read_bytes() == (run_dir / name).read_bytes(), (
+            f"the same smoke run made twice on this machine wrote different {name}: the runs are not deterministic")
+
+
 def test_regenerated_golden_csvs_match_and_a_changed_byte_does_not(tmp_path):
+    """`make golden`'s files are the run's (stale ones gone), and one changed byte fails the comparison."""
     run_dir, golden_dir = tmp_path / "run", tmp_path / "golden"
     run_dir.mkdir()
     (run_dir / "episodes.csv").write_text("episode,skill\n0,walk\n")
@@ -101,6 +179,58 @@ def test_regenerated_golden_csvs_match_and_a_changed_byte_does_not(tmp_path):
         check_golden(run_dir, golden_dir)
 
 
+def test_a_golden_set_is_used_on_its_own_cpu_only_or_when_named(tmp_path):
+    """A CPU gets the set named by its exact identity; a new model of a known vendor gets none (its vendor's set, or
+    another model's, would fail on floats alone), and neither does `REPRO_GOLDEN_SET=none`; a set named in the variable
+    is used on any CPU, and a name with no set is refused, listing the sets."""
+    for name in ("AVX2-AuthenticAMD", "AVX2-Linux-AuthenticAMD-23-1", "AVX2-Linux-GenuineIntel-model_unrecorded"):
+        (tmp_path / name).mkdir()
+    choose = functools.partial(golden_set, root=tmp_path)
+    assert choose(None, this_cpu="AVX2-Linux-AuthenticAMD-23-1").folder == tmp_path / "AVX2-Linux-AuthenticAMD-23-1"
+    unseen = choose(None, this_cpu="AVX2-Linux-AuthenticAMD-25-17")
+    assert unseen.folder is None and "no set for this CPU (AVX2-Linux-AuthenticAMD-25-17" in unseen.line
+    assert "`make golden` makes a set for it" in unseen.line
+    assert choose(None, this_cpu="AVX2-Linux-GenuineIntel-6-85").folder is None
+    forced_off = choose("none", this_cpu="AVX2-Linux-AuthenticAMD-23-1")
+    assert forced_off.folder is None and "REPRO_GOLDEN_SET=none" in forced_off.line
+    forced = choose("AVX2-Linux-GenuineIntel-model_unrecorded", this_cpu="AVX2-Linux-AuthenticAMD-23-1")
+    assert forced.folder == tmp_path / "AVX2-Linux-GenuineIntel-model_unrecorded"
+    with pytest.raises(ValueError, match="no such set.*AVX2-Linux-AuthenticAMD-23-1"):
+        choose("AVX2-Linux-AuthenticAMD-25-17", this_cpu="AVX2-Linux-AuthenticAMD-23-1")
+    made = choose(None, regenerate=True, this_cpu="AVX2-Linux-AuthenticAMD-25-17")  # `make golden` on a new CPU
+    assert made.regenerate and made.folder == tmp_path / "AVX2-Linux-AuthenticAMD-25-17"
+    with pytest.raises(ValueError, match="no set to write"):
+        choose("none", regenerate=True)
+
+
+def test_on_a_cpu_with_no_set_a_second_run_must_write_the_same_bytes(results, tmp_path):
+    """The unseen-CPU path: with no golden set, `full`'s CSVs are compared with a second run's. A second run that
+    writes the same bytes passes; one that differs in a byte of any CSV, or lacks a CSV, fails."""
+    no_set = golden_set(NO_SET)
+    first = results / "full" / "smoke-seed0"
+
+    def copy(changed=None, missing=None):
+        def rerun(name, folder):
+            again = folder / name / "smoke-seed0"
+            shutil.copytree(first, again, ignore=shutil.ignore_patterns("checkpoints", "rl_games"))
+            if changed:
+                data = (again / changed).read_bytes()
+                (again / changed).write_bytes(data[:-2] + bytes([data[-2] ^ 1]) + data[-1:])
+            if missing:
+                (again / missing).unlink()
+
+        return rerun
+
+    check_run(results, "full", no_set, rerun=copy())
+    for csv in sorted(p.name for p in first.glob("*.csv")):
+        with pytest.raises(AssertionError, match=f"different {csv}: the runs are not deterministic"):
+            check_run(results, "full", no_set, rerun=copy(changed=csv))
+    with pytest.raises(AssertionError, match="other CSVs"):
+        check_run(results, "full", no_set, rerun=copy(missing="epochs.csv"))
+    assert "full" in DETERMINISM_EXPERIMENTS and all(not EXPERIMENTS[n].is_deployment for n in DETERMINISM_EXPERIMENTS)
+
+
+@pytest.mark.skipif(not is_x86(), reason="the pins are x86 kernels (tests/conftest.py)")
 def test_cpu_kernels_are_pinned_for_the_golden_csvs():
     """torch runs its AVX2 kernels (or none) even on an AVX-512 CPU, and numpy dispatches to no AVX-512 target."""
     from numpy._core._multiarray_umath import __cpu_features__
@@ -109,6 +239,7 @@ def test_cpu_kernels_are_pinned_for_the_golden_csvs():
     assert not any(__cpu_features__[target] for target in ("X86_V4", "AVX512_ICL", "AVX512_SPR"))
 
 
+@pytest.mark.skipif(not is_x86(), reason="the pins are x86 kernels (tests/conftest.py)")
 def test_the_kernel_variables_are_honoured_below_this_cpu():
     """The pins work on any CPU only if these torch and numpy versions read the variables: pinned one level lower
     than AVX2, a fresh process runs torch's default kernels and numpy's AVX2 target off."""
@@ -121,21 +252,19 @@ def test_the_kernel_variables_are_honoured_below_this_cpu():
 
 
 @pytest.mark.parametrize("name", [e.name for e in EXPERIMENTS.training])
-def test_every_training_experiment_trains_at_smoke(results, name, regenerate):
+def test_every_training_experiment_trains_at_smoke(results, name, golden):
     """Each training experiment runs real rl_games epochs and writes results that validate against the schema."""
     if name != "full":
-        train(smoke(name, results), progress=False)
-    check_run(results, name, regenerate)
+        smoke_run(name, results)
+    check_run(results, name, golden)
     assert (results / name / "smoke-seed0" / "checkpoints" / "episode0002.pth").exists()
 
 
 @pytest.mark.parametrize("name", [e.name for e in EXPERIMENTS.deployment])
-def test_every_deployment_experiment_plays_the_full_checkpoint(results, name, regenerate):
+def test_every_deployment_experiment_plays_the_full_checkpoint(results, name, golden):
     """Deployment experiments play the trained full policy with their switch off and write the same format."""
-    from repro.experiments.evaluation import evaluate
-
-    evaluate(smoke(name, results), progress=False)
-    check_run(results, name, regenerate)
+    smoke_run(name, results)
+    check_run(results, name, golden)
 
 
 def test_finished_run_is_not_retrained_and_unfinished_needs_resume(results):
