@@ -5,6 +5,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PRESET ?= cpu
 EXP ?= full
+# The learner's device for `make run`: cpu, cuda or cuda:N (make run DEVICE=cuda); the robots stay on CPU workers.
+DEVICE ?= cpu
 RESULTS ?= results
 FIGURES ?= figures
 # Test processes (pytest-xdist; a file's tests stay in one): the suite keeps 2 cores busy where one process leaves
@@ -38,7 +40,7 @@ list: $(STAMP)
 	$(BIN)/repro list
 
 run: $(STAMP)
-	$(BIN)/repro run $(EXP) --preset $(PRESET) --results $(RESULTS)
+	$(BIN)/repro run $(EXP) --preset $(PRESET) --results $(RESULTS) --device $(DEVICE)
 
 reproduce: $(STAMP)
 	$(BIN)/repro reproduce --preset $(PRESET) --results $(RESULTS)

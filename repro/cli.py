@@ -1,4 +1,4 @@
-"""The `repro` command: list, status, run, reproduce, figures, bench, render, inspect."""
+"""The `repro` command: list, status, plan, run, reproduce, figures, bench, render, inspect."""
 
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ from repro import bench
 from repro.envs.pool import available_cores
 from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
+from repro.experiments import budget
+from repro.experiments.device import DEFAULT_DEVICE, DEVICE_SPELLINGS, parse_device
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
 from repro.experiments.registry import CAMPAIGN_SEEDS, DEFAULT_CAMPAIGN_SEEDS, EXPERIMENTS, Experiment, campaign
 from repro.machine import cpuinfo
@@ -25,9 +27,6 @@ if TYPE_CHECKING:
 
 DEFAULT_PRESET = "cpu"
 DEFAULT_RESULTS = "results"
-# Memory a run needs (process backend), from `repro bench`: a worker is ~50 MB plus ~31 MB per robot; the learner
-# (torch, rl_games, the network) ~400 MB plus its rollout buffers, ~4 KB per robot-step of one epoch.
-WORKER_MB, ROBOT_MB, LEARNER_MB, ROLLOUT_KB_PER_STEP = 50, 31, 400, 4
 MEMORY_FRACTION = 0.9  # of the memory available now
 # `repro status` estimates from the finished runs made on this CPU model once there are this many (one run's speed
 # says as much about what shared its cores as about the machine), else from every finished run.
@@ -114,14 +113,14 @@ def _check_memory(preset: Preset, backend: str) -> None:
     if backend != "process":
         return  # Ray actors run on the cluster's machines
     workers = preset.num_workers or min(available_cores(), preset.num_robots)
-    needed = (LEARNER_MB + workers * WORKER_MB + preset.num_robots * ROBOT_MB
-              + preset.horizon_length * preset.num_robots * ROLLOUT_KB_PER_STEP / 1024)  # fmt: skip
+    worker, robot = budget.memory_model()  # `repro bench`'s, see `repro plan`
+    needed = budget.memory_mb(preset.num_robots, workers, preset.horizon_length, worker.value, robot.value)["total"]
     available = _available_mb()
     if available is not None and needed > MEMORY_FRACTION * available:
         raise ReproError(
-            f"{preset.num_robots} robots need about {_size(needed)} of memory ({ROBOT_MB} MB per robot, {WORKER_MB} MB "
-            f"per worker, {LEARNER_MB} MB for the learner); this machine has {_size(available)} available: use fewer "
-            "--robots, or --backend ray on a cluster"
+            f"{preset.num_robots} robots need about {budget.format_mb(needed)} of memory ({robot.value:.0f} MB per "
+            f"robot, {worker.value:.0f} MB per worker, {budget.LEARNER_MB} MB for the learner); this machine has "
+            f"{budget.format_mb(available)} available: use fewer --robots, or --backend ray on a cluster"
         )
 
 
@@ -137,10 +136,6 @@ def _available_mb() -> float | None:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES") / 2**20
     except (ValueError, OSError, AttributeError):
         return None
-
-
-def _size(mb: float) -> str:
-    return f"{mb / 2**20:,.1f} TB" if mb >= 2**20 else f"{mb / 1024:,.1f} GB" if mb >= 1024 else f"{mb:.0f} MB"
 
 
 def _check_writable(folder: Path, what: str) -> None:
@@ -191,6 +186,8 @@ def _same_command(args, name: str, resume: bool = True) -> str:
         parts += ["--results", str(args.results)]
     if getattr(args, "reward_graph", None):
         parts += ["--reward-graph", str(args.reward_graph)]
+    if getattr(args, "device", DEFAULT_DEVICE) != DEFAULT_DEVICE:
+        parts += ["--device", args.device]
     return " ".join(parts + (["--resume"] if resume else []))
 
 
@@ -211,7 +208,10 @@ def run_one(args, name: str) -> tuple[dict, RunPlan]:
 
 
 def _run_plan(args, plan: RunPlan) -> dict:
+    from repro.experiments.device import check_device
+
     name = plan.experiment.name
+    device = check_device(getattr(args, "device", DEFAULT_DEVICE))  # no CUDA, no such GPU: one line, nothing written
     _check_memory(plan.preset, plan.backend)
     trained = _trained_checkpoint(args, plan) if plan.experiment.is_deployment else None
     _check_writable(plan.results_dir, "results")
@@ -223,7 +223,7 @@ def _run_plan(args, plan: RunPlan) -> dict:
 
     fork_from = getattr(args, "fork_from", None)
     return train(plan, resume=args.resume, progress=not args.quiet, allow_code_change=args.allow_code_change,
-                 fork_from=Path(fork_from) if fork_from else None)  # fmt: skip
+                 fork_from=Path(fork_from) if fork_from else None, device=device)  # fmt: skip
 
 
 def _trained_checkpoint(args, plan) -> tuple[int, Path]:
@@ -322,6 +322,23 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
             estimate += f": about {time_left} at {speed:.0f} robot-steps/s, the median speed of the {runs} {where}"
         lines.append(estimate)
     return lines
+
+
+def cmd_plan(args) -> int:
+    """What a run needs (`repro.experiments.budget`), from the bench's measurements or --rate/--learner-ms: nothing
+    is simulated and torch is not imported."""
+    parse_device(args.device)
+    base = PRESETS[args.preset]
+    preset = _preset(args)
+    minibatch = base.minibatch_size
+    for text in args.set or []:
+        key, value = parse_setting(base, text)  # _preset has checked them
+        minibatch = value if key == "minibatch_size" else minibatch
+    budget.check_minibatch(preset, minibatch)
+    rates = budget.read_rates(args.bench, args.rate, args.learner_ms, args.device)
+    needs = budget.Budget(EXPERIMENTS[args.name], preset, args.backend, args.device, rates, available_cores())
+    print("\n".join(budget.plan_lines(needs, _available_mb())))
+    return 0
 
 
 def cmd_status(args) -> int:
@@ -441,9 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
     status.add_argument("--seeds", type=count(1), help="seeds per experiment (default: the campaign's)")
     status.set_defaults(func=cmd_status)
 
-    def training_options(p):
+    def scale_options(p):  # what a run is and where it runs: `repro plan` takes these too
         p.add_argument("--preset", default=DEFAULT_PRESET, choices=list(PRESETS))
-        p.add_argument("--seed", type=count(0), default=0)
         p.add_argument("--robots", type=count(1), help="override the preset's number of robots")
         p.add_argument("--episodes", type=count(1), help="override the preset's number of episodes")
         p.add_argument("--robot", choices=sorted(ROBOTS), help="robot model (default: the preset's; paper: icub-v3)")
@@ -452,12 +468,32 @@ def build_parser() -> argparse.ArgumentParser:
                             "ppo.kl_threshold=0.016, ppo.sigma_init=-1); renames the preset. Repeatable")  # fmt: skip
         p.add_argument("--workers", type=count(1), help="simulation worker processes (default: the preset's, else "
                        "one per core); does not change the results or the run folder")  # fmt: skip
-        p.add_argument("--results", default=DEFAULT_RESULTS, help="results folder (default: results)")
         p.add_argument("--backend", default="process", choices=["process", "ray"], help="simulation workers")
+        p.add_argument("--device", default=DEFAULT_DEVICE, metavar="DEVICE", help=f"the learner's device: "
+                       f"{DEVICE_SPELLINGS}; default {DEFAULT_DEVICE}. The robots stay on CPU workers; deployment "
+                       "tests play on the CPU")  # fmt: skip
+
+    def training_options(p):
+        scale_options(p)
+        p.add_argument("--seed", type=count(0), default=0)
+        p.add_argument("--results", default=DEFAULT_RESULTS, help="results folder (default: results)")
         p.add_argument("--ray-address", help="Ray cluster to join (default: RAY_ADDRESS, else a local Ray)")
         p.add_argument("--allow-code-change", action="store_true",
                        help="resume a run started with another code version (recorded in run.json)")  # fmt: skip
         p.add_argument("--quiet", action="store_true", help="no progress line")
+
+    plan = commands.add_parser("plan", help="what a run needs, before it starts: workers, memory, updates, time per "
+                               "epoch and in total, each with its measurement (no simulator started)")  # fmt: skip
+    plan.add_argument("name", nargs="?", default="full", choices=list(EXPERIMENTS), metavar="NAME",
+                      help="experiment (default full)")  # fmt: skip
+    scale_options(plan)
+    plan.add_argument("--rate", type=positive, metavar="ROBOT_STEPS_PER_S", help="simulation robot-steps/s of one "
+                      "worker on a core of its own, instead of figures/bench.json's")  # fmt: skip
+    plan.add_argument("--learner-ms", type=positive, metavar="MS", help="learner's update time per sample on "
+                      "--device, instead of bench.json's (CPU only; scripts/gpu_check.py measures a GPU's)")
+    plan.add_argument("--bench", type=Path, default=budget.BENCH_FILE, metavar="JSON",
+                      help="the rates `repro bench --json` wrote (default: the checkout's figures/bench.json)")
+    plan.set_defaults(func=cmd_plan)
 
     run = commands.add_parser("run", help="train (or deploy-test) one experiment by name")
     run.add_argument("name", choices=list(EXPERIMENTS), metavar="NAME", help=f"one of: {', '.join(EXPERIMENTS)}")

@@ -5,12 +5,16 @@ included, which `--resume` needs; older ones are deleted once the newer one is s
 run finishes, that checkpoint is rewritten as the policy alone (`POLICY_KEYS`: the network weights with the input and
 value normalizers, a third of the size), which is all the deployment tests and `repro render` load, and rl_games'
 own final copy (`rl_games/**/nn/last_*.pth`) is deleted.
+
+Checkpoints are written with every tensor on the CPU (`save`) and read onto the learner's device (`load`, torch's
+`map_location`), so a run trained on a GPU resumes, forks, deploys and renders on a machine without one, and back.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -28,6 +32,27 @@ def checkpoints(folder: Path) -> list[Path]:
     return sorted(Path(folder).glob(PATTERN))
 
 
+def save(state: dict[str, Any], path: Path) -> Path:
+    """Write an rl_games state (`algo.get_full_state_weights()`) to `path` with every tensor moved to the CPU."""
+    torch.save(_on_cpu(state), path)
+    return Path(path)
+
+
+def load(path: Path, device: str | torch.device = "cpu") -> dict[str, Any]:
+    """An rl_games checkpoint with its tensors on `device`, wherever they were when it was saved."""
+    return torch.load(path, map_location=device, weights_only=False)
+
+
+def _on_cpu(value: Any) -> Any:
+    if isinstance(value, torch.Tensor):
+        return value.cpu()  # the tensor itself when it is on the CPU already
+    if isinstance(value, dict):
+        return {k: _on_cpu(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_on_cpu(v) for v in value)
+    return value
+
+
 def keep_newest(folder: Path) -> list[Path]:
     """Delete every per-episode checkpoint in `folder` but the newest; returns the deleted files."""
     older = checkpoints(folder)[:-1]
@@ -38,9 +63,9 @@ def keep_newest(folder: Path) -> list[Path]:
 
 def policy_only(path: Path) -> Path:
     """Rewrite the checkpoint at `path` with only `POLICY_KEYS` (written aside, then renamed into place)."""
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    state = load(path)
     aside = path.with_name(f"partial-{path.name}")
-    torch.save({key: state[key] for key in POLICY_KEYS}, aside)
+    save({key: state[key] for key in POLICY_KEYS}, aside)
     os.replace(aside, path)
     return path
 

@@ -4,7 +4,7 @@ Importing this module registers both. rl_games builds the env from `params.confi
 plan itself (`repro.experiments.plan.RunPlan`: the robots, their environment, reward structure, workers and backend)
 and the first episode window:
 
-    env_config = {"plan": plan, "start_episode": 0}  # a resumed run restarts at its checkpoint's episode
+    env_config = {"plan": plan, "start_episode": 0, "device": "cpu"}  # a resumed run restarts at its episode
 
 rl_games adds `seed` (its own `params.seed`) when the plan's seed is not 0; it must be the plan's. rl_games names the
 robot count `num_actors` in its config; it must be the plan's `num_robots`.
@@ -16,7 +16,11 @@ window, so rl_games bootstraps the value), "terminated", "physics_blowup", "skil
 (the synchronized window index k; not "episode", which rl_games' IsaacAlgoObserver reads as a dict of episode
 sums) and "window_step". An `AlgoObserver.process_infos(infos, done_indices)` reads them from there.
 
-rl_games 1.6.5 defaults assume CUDA and torch.compile: merge `RLGAMES_CPU_CONFIG` into `params.config`.
+rl_games 1.6.5 defaults assume CUDA and torch.compile: merge `RLGAMES_CPU_CONFIG` into `params.config` (or, for
+another learner device, `repro.experiments.device.rl_games_config`). The robots stay on CPU workers whatever the
+learner's device; `device` is where rl_games' learner runs: it takes observations and "time_outs" as they come (an
+IsaacGym env's are on the GPU already), so those two are moved there, and actions from any device are brought back.
+Every other info stays on the CPU, where the observer reads it.
 """
 
 from __future__ import annotations
@@ -24,12 +28,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from repro.experiments.device import CPU, DEFAULT_DEVICE, rl_games_config
 from repro.experiments.plan import RunPlan
 from repro.experiments.rlgames_lib import IVecEnv, env_configurations, vecenv
 
 ENV_NAME = "repro_icub"
 VECENV_TYPE = "REPRO_ICUB"
-RLGAMES_CPU_CONFIG = {"device": "cpu", "device_name": "cpu", "torch_compile": False}
+RLGAMES_CPU_CONFIG = rl_games_config(CPU)
 
 
 def to_torch(value):
@@ -50,30 +55,32 @@ class RlGamesVecEnv(IVecEnv):
     """
 
     def __init__(self, config_name: str, num_robots: int, plan: RunPlan, start_episode: int = 0,
-                 seed: int | None = None):  # fmt: skip
+                 seed: int | None = None, device: str = DEFAULT_DEVICE):  # fmt: skip
         if not isinstance(plan, RunPlan):
             raise TypeError(f"env_config['plan'] must be a RunPlan, got {type(plan).__name__}")
         if num_robots != plan.num_robots:
             raise ValueError(f"rl_games asks for {num_robots} robots (num_actors); the plan has {plan.num_robots}")
         if seed is not None and seed != plan.seed:
             raise ValueError(f"rl_games' seed {seed} is not the plan's {plan.seed}: one seed feeds everything")
+        self.device = torch.device(device)
         self.env = plan.vector_env(start_episode)
         self.observation_space = self.env.single_observation_space
         self.action_space = self.env.single_action_space
 
     def reset(self) -> torch.Tensor:
-        return torch.from_numpy(self.env.reset())
+        return torch.from_numpy(self.env.reset()).to(self.device)
 
     def step(self, actions):
         if isinstance(actions, torch.Tensor):
             actions = actions.detach().cpu().numpy()
         obs, reward, terminated, truncated, info = self.env.step(actions)
         infos = to_torch({k: v for k, v in info.items() if k not in ("episode", "window_step")})
+        infos["time_outs"] = infos["time_outs"].to(self.device)  # rl_games bootstraps values with it on its device
         infos["terminated"] = torch.from_numpy(terminated)
         infos["episode_window"] = info["episode"]
         infos["window_step"] = info["window_step"]
         dones = torch.from_numpy((terminated | truncated).astype(np.uint8))
-        return torch.from_numpy(obs), torch.from_numpy(reward.astype(np.float32)), dones, infos
+        return torch.from_numpy(obs).to(self.device), torch.from_numpy(reward.astype(np.float32)), dones, infos
 
     def get_number_of_agents(self) -> int:
         return 1

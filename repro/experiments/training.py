@@ -23,6 +23,7 @@ import torch
 
 from repro.errors import ReproError
 from repro.experiments import checkpoints, runs
+from repro.experiments.device import CPU, LearnerDevice, check_device, rl_games_config
 from repro.experiments.plan import RunPlan
 from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder
 from repro.experiments.rlgames_adapter import ENV_NAME  # importing it registers the env with rl_games
@@ -47,8 +48,9 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def rl_games_params(plan: RunPlan, start_episode: int = 0) -> dict[str, Any]:
-    """The rl_games params tree for a run, built from its plan (no YAML copies per ablation)."""
+def rl_games_params(plan: RunPlan, start_episode: int = 0, device: LearnerDevice = CPU) -> dict[str, Any]:
+    """The rl_games params tree for a run, built from its plan (no YAML copies per ablation), its learner on `device`
+    (`repro.experiments.device.check_device`; the robots always run on CPU workers)."""
     preset, ppo = plan.preset, plan.preset.ppo
     name = plan.name
     return {
@@ -80,13 +82,11 @@ def rl_games_params(plan: RunPlan, start_episode: int = 0) -> dict[str, Any]:
             "full_experiment_name": name,
             "train_dir": str(plan.path / runs.LOG_DIR),  # rl_games' own TensorBoard summaries live here
             "env_name": ENV_NAME,
-            "env_config": {"plan": plan, "start_episode": start_episode},  # rl_games adds "seed" (= the plan's)
-            "device": "cpu",
-            "device_name": "cpu",
-            "torch_compile": False,
+            # rl_games adds "seed" (= the plan's); the env hands rl_games its observations on the learner's device
+            "env_config": {"plan": plan, "start_episode": start_episode, "device": device.name},
+            **rl_games_config(device),  # device, device_name, torch_compile off, mixed_precision where it can
             "multi_gpu": False,
             "ppo": True,
-            "mixed_precision": ppo.mixed_precision,
             "normalize_input": ppo.normalize_input,
             "normalize_value": ppo.normalize_value,
             "value_bootstrap": ppo.value_bootstrap,
@@ -186,14 +186,24 @@ def latest_checkpoint(plan: RunPlan) -> tuple[int, Path] | None:
     return int(found[-1].stem.removeprefix("episode")), found[-1]
 
 
-class TrainingObserver(AlgoObserver):
-    """Feeds rl_games' per-step infos to the recorder; checkpoints and reseeds at every episode boundary."""
+def restore(algo, checkpoint: Path) -> None:
+    """rl_games' `restore` of a training checkpoint, onto the learner's device wherever the checkpoint was saved."""
+    algo.set_full_state_weights(checkpoints.load(checkpoint, algo.ppo_device), set_epoch=True)
 
-    def __init__(self, plan: RunPlan, recorder: EpisodeRecorder, start_episode: int):
+
+class TrainingObserver(AlgoObserver):
+    """Feeds rl_games' per-step infos to the recorder; checkpoints and reseeds at every episode boundary.
+
+    A resumed run's checkpoint is restored here (`restore`), not by rl_games' runner, whose `torch.load` has no
+    `map_location`: a checkpoint saved on a GPU would not load on a CPU.
+    """
+
+    def __init__(self, plan: RunPlan, recorder: EpisodeRecorder, start_episode: int, checkpoint: Path | None = None):
         super().__init__()
         self.plan = plan
         self.recorder = recorder
         self.start_episode = start_episode
+        self.checkpoint = checkpoint
         self.ended_in_epoch: int | None = None
         self.resumed = start_episode > 0
         self.algo = None
@@ -204,6 +214,8 @@ class TrainingObserver(AlgoObserver):
         self.diagnostics.attach(algo)
         if not self.plan.experiment.updates:
             freeze_normalizers(algo.model)
+        if self.checkpoint is not None:
+            restore(algo, self.checkpoint)
         seed_everything(episode_seed(self.plan.seed, self.start_episode))  # last RNG use before the first rollout
 
     def process_infos(self, infos, done_indices):
@@ -233,9 +245,9 @@ class TrainingObserver(AlgoObserver):
         self.plan.checkpoint_dir.mkdir(parents=True, exist_ok=True)
         # Written aside, then renamed: a kill never leaves a half-written checkpoint where --resume looks.
         name = checkpoints.checkpoint_name(next_episode)
-        partial = self.plan.checkpoint_dir / f"partial-{name.removesuffix('.pth')}"  # rl_games appends .pth
-        self.algo.save(str(partial))
-        os.replace(f"{partial}.pth", self.plan.checkpoint_dir / name)
+        partial = self.plan.checkpoint_dir / f"partial-{name}"
+        checkpoints.save(self.algo.get_full_state_weights(), partial)  # rl_games' `save`, on the CPU
+        os.replace(partial, self.plan.checkpoint_dir / name)
         checkpoints.keep_newest(self.plan.checkpoint_dir)  # the newest resumes; older ones only cost space
         rate = self.recorder.progress.steps_per_second
         self.plan.writer.update_run(episodes_done=next_episode, steps_per_second=rate)
@@ -267,8 +279,12 @@ def run_fingerprint(plan: RunPlan) -> dict[str, Any]:
 
 
 def train(plan: RunPlan, resume: bool = False, progress: bool = True, allow_code_change: bool = False,
-          fork_from: Path | None = None) -> dict[str, Any]:  # fmt: skip
+          fork_from: Path | None = None, device: str | LearnerDevice = CPU) -> dict[str, Any]:  # fmt: skip
     """Train one experiment at one preset; returns the final run metadata.
+
+    `device` is the learner's (`cpu`, `cuda`, `cuda:N`; checked before anything is written, see `check_device`),
+    recorded in run.json's `device`; the robots run on CPU workers whatever it is. A run may resume on another device
+    (its checkpoints load on either): run.json's `device_history` then says from which episode each one trained.
 
     `fork_from`, an unfinished run's folder, starts a new run from that run's newest checkpoint (see `fork`); once
     the fork exists it is continued like any run, with `resume=True`.
@@ -284,10 +300,12 @@ def train(plan: RunPlan, resume: bool = False, progress: bool = True, allow_code
     """
     if plan.experiment.is_deployment:
         raise ReproError(f"{plan.experiment.name!r} is a deployment experiment: evaluate it, do not train it")
+    device = check_device(device) if isinstance(device, str) else device
     requested = run_fingerprint(plan)
     with runs.run_lock(plan.path) as lock:
         writer = plan.writer
-        start_episode, checkpoint, extra = 0, None, {"fingerprint": requested}
+        start_episode, checkpoint = 0, None
+        extra = {"fingerprint": requested, "device": device.name, **({"gpu": device.gpu} if device.gpu else {})}
         if fork_from is not None and Path(fork_from).resolve() == plan.path.resolve():
             raise ReproError(f"a fork needs its own run folder, and {plan.path} is its parent's: change a setting "
                              "(--set, --reward-graph, --episodes) or continue the parent with --resume")  # fmt: skip
@@ -311,9 +329,14 @@ def train(plan: RunPlan, resume: bool = False, progress: bool = True, allow_code
                                                                if crossed else [])  # fmt: skip
             if history:
                 extra["code_history"] = history
+            devices = meta.get("device_history") or [{"from_episode": 0, "device": meta.get("device", CPU.name)}]
+            if devices[-1]["device"] != device.name:
+                devices = [*devices, {"from_episode": start_episode, "device": device.name}]
+            if len(devices) > 1:
+                extra["device_history"] = devices
         with runs.StopSignals(shield_children=plan.backend == "process") as stop, \
                 runs.quiet_output(runs.log_path(writer.path)), runs.guarded(writer, stop):  # fmt: skip
-            return _train_from(plan, start_episode, checkpoint, progress, extra)
+            return _train_from(plan, start_episode, checkpoint, progress, extra, device)
 
 
 def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
@@ -368,25 +391,24 @@ def fork(plan: RunPlan, parent: Path, fingerprint: dict[str, Any]) -> int:
 
 
 def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, progress: bool,
-                extra: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+                extra: dict[str, Any], device: LearnerDevice = CPU) -> dict[str, Any]:  # fmt: skip
     """The training itself, in a locked run folder, from `start_episode` (and its checkpoint, if any)."""
     writer = plan.writer
     writer.truncate(start_episode)
 
-    params = rl_games_params(plan, start_episode)
+    params = rl_games_params(plan, start_episode, device)
     writer.write_run(run_metadata(plan, params, "running", episodes_done=start_episode, started=time.time(),
                                   **extra))  # fmt: skip
     recorder = EpisodeRecorder.for_plan(plan, start_episode=start_episode, progress=progress)
     recorder.progress.warm_up(PROGRESS_WARMUP_EPOCHS * plan.horizon_length * plan.num_robots)
-    observer = TrainingObserver(plan, recorder, start_episode)
+    observer = TrainingObserver(plan, recorder, start_episode, checkpoint)
     runner = Runner(algo_observer=observer)
     runner.load({"params": params})
     start = time.perf_counter()
     seed_everything(plan.seed)  # the network's initial weights: whatever ran before in this process
     try:
         if not recorder.done:
-            runner.run({"train": True, "play": False, "checkpoint": str(checkpoint) if checkpoint else None,
-                        "sigma": None})  # fmt: skip
+            runner.run({"train": True, "play": False, "checkpoint": None, "sigma": None})  # restored by the observer
     except BaseException:
         writer.update_run(status="failed")
         raise
