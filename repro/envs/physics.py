@@ -11,19 +11,19 @@ from repro.envs.robots import DEFAULT_ROBOT
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Physics settings. The README's "Physics" section gives the evidence behind each default."""
+    """Physics settings. docs/physics.md gives the evidence behind each default."""
 
-    # 240 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt; at 120 and
-    # 180 Hz the worst overshoot exceeds 0.05 rad, and a resting robot creeps more (README, physics checks).
-    physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
-    substeps: int = 4  # physics steps per control step (60 Hz control)
+    # 120 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt; at 120 Hz
+    # that passed 0.05 rad until the limit guard became an end-stop 0.03 rad inside the limits (docs/physics.md).
+    physics_dt: float = 1.0 / 120.0  # s, one PyBullet step
+    substeps: int = 2  # physics steps per control step (60 Hz control)
     self_collision: bool = True
     solver_iterations: int = 20  # 50 costs 1.2x for no visible difference (README, physics checks)
     solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep
     urdf_joint_damping: bool = False  # keep the URDF's placeholder <dynamics damping="1.0"> (applied explicitly)
     friction_anchor: bool = True  # Bullet's friction anchors: resting contacts hold instead of creeping
-    limit_margin: float = 0.0  # rad inside each joint limit where the limit guard stops a joint (`limit_guard`)
-    end_stop: bool = False  # the guard brakes as a mechanical end-stop, beyond the motor's torque (`limit_guard`)
+    limit_margin: float = 0.03  # rad inside each joint limit where the limit guard stops a joint (`limit_guard`)
+    end_stop: bool = True  # the guard brakes as a mechanical end-stop, beyond the motor's torque (`limit_guard`)
     lateral_friction: float = 0.8
     start_pose_fraction: float = 0.5  # random start angles span this fraction of each joint's range
     settle_steps: int = 90  # control steps with zero torque after placing the robot on the ground
@@ -39,8 +39,8 @@ class SimulationConfig:
 PHYSICS: dict[str, SimulationConfig] = {
     # the first campaign's: 240 Hz x 4, a limit guard within the motor's torque
     "v1": SimulationConfig(physics_dt=1.0 / 240.0, substeps=4, limit_margin=0.0, end_stop=False),
-    # half the physics steps; the guard is an end-stop 0.03 rad inside the limits (README, physics checks)
-    "v2": SimulationConfig(physics_dt=1.0 / 120.0, substeps=2, limit_margin=0.03, end_stop=True),
+    # the default: half the physics steps, the guard an end-stop 0.03 rad inside the limits (docs/physics.md)
+    "v2": SimulationConfig(),
 }
 
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from repro.envs.icub_env import EnvConfig, ICubDevelopEnv
+from repro.envs.physics import PHYSICS, SimulationConfig
 from repro.envs.robots import DEFAULT_ROBOT, ROBOTS
-from repro.envs.simulation import SimulationConfig
 from repro.robot.joints import JOINT_NAMES
 from repro.robot.state import body_axis
 
@@ -237,17 +237,19 @@ def success_rate(simulation: SimulationConfig, name: str, seeds) -> float:
     return float(np.mean([scripted_motion(simulation, name, s) for s in seeds]))
 
 
-BEFORE = SimulationConfig(
-    physics_dt=1 / 240, substeps=4, solver_iterations=50, urdf_joint_damping=True, friction_anchor=False
-)
+BEFORE = dataclasses.replace(PHYSICS["v1"], solver_iterations=50, urdf_joint_damping=True, friction_anchor=False)
+FIRST_CAMPAIGN = PHYSICS["v1"]  # the guard within the motor's torque, no margin
 CANDIDATES = {
     "before: 240 Hz x 4, 50 iterations, URDF damping": BEFORE,
-    "default: 240 Hz x 4, 20 iterations, no URDF damping, anchors": SimulationConfig(),
-    "180 Hz x 3, no URDF damping, anchors": SimulationConfig(physics_dt=1 / 180, substeps=3),
-    "120 Hz x 2, URDF damping, no anchors": SimulationConfig(
-        physics_dt=1 / 120, substeps=2, urdf_joint_damping=True, friction_anchor=False
+    "v1: 240 Hz x 4, 20 iterations, no URDF damping, anchors": FIRST_CAMPAIGN,
+    "180 Hz x 3, no URDF damping, anchors": dataclasses.replace(FIRST_CAMPAIGN, physics_dt=1 / 180, substeps=3),
+    "120 Hz x 2, URDF damping, no anchors": dataclasses.replace(
+        FIRST_CAMPAIGN, physics_dt=1 / 120, substeps=2, urdf_joint_damping=True, friction_anchor=False
     ),
-    "120 Hz x 2, no URDF damping, anchors": SimulationConfig(physics_dt=1 / 120, substeps=2),
+    "120 Hz x 2, no URDF damping, anchors": dataclasses.replace(FIRST_CAMPAIGN, physics_dt=1 / 120, substeps=2),
+    "180 Hz x 3, end-stop 0.03 rad inside the limits": dataclasses.replace(SimulationConfig(), physics_dt=1 / 180,
+                                                                          substeps=3),
+    "default (v2): 120 Hz x 2, end-stop 0.03 rad inside the limits": SimulationConfig(),
 }
 
 
