@@ -13,10 +13,11 @@ from repro.envs.robots import DEFAULT_ROBOT
 class SimulationConfig:
     """Physics settings. docs/physics.md gives the evidence behind each default."""
 
-    # 120 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt; at 120 Hz
-    # that passed 0.05 rad until the limit guard became an end-stop 0.03 rad inside the limits (docs/physics.md).
-    physics_dt: float = 1.0 / 120.0  # s, one PyBullet step
-    substeps: int = 2  # physics steps per control step (60 Hz control)
+    # 180 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt (past 0.05
+    # rad at 120 and 180 Hz until the guard became an end-stop inside the limits); at 120 Hz V3 cannot do the
+    # scripted sit-up and creeps 1.5 cm at rest (docs/physics.md).
+    physics_dt: float = 1.0 / 180.0  # s, one PyBullet step
+    substeps: int = 3  # physics steps per control step (60 Hz control)
     self_collision: bool = True
     solver_iterations: int = 20  # 50 costs 1.2x for no visible difference (README, physics checks)
     solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep
@@ -39,7 +40,7 @@ class SimulationConfig:
 PHYSICS: dict[str, SimulationConfig] = {
     # the first campaign's: 240 Hz x 4, a limit guard within the motor's torque
     "v1": SimulationConfig(physics_dt=1.0 / 240.0, substeps=4, limit_margin=0.0, end_stop=False),
-    # the default: half the physics steps, the guard an end-stop 0.03 rad inside the limits (docs/physics.md)
+    # the default: 3/4 of v1's physics steps, the guard an end-stop 0.03 rad inside the limits (docs/physics.md)
     "v2": SimulationConfig(),
 }
 

@@ -247,9 +247,9 @@ CANDIDATES = {
         FIRST_CAMPAIGN, physics_dt=1 / 120, substeps=2, urdf_joint_damping=True, friction_anchor=False
     ),
     "120 Hz x 2, no URDF damping, anchors": dataclasses.replace(FIRST_CAMPAIGN, physics_dt=1 / 120, substeps=2),
-    "180 Hz x 3, end-stop 0.03 rad inside the limits": dataclasses.replace(SimulationConfig(), physics_dt=1 / 180,
-                                                                          substeps=3),
-    "default (v2): 120 Hz x 2, end-stop 0.03 rad inside the limits": SimulationConfig(),
+    "120 Hz x 2, end-stop 0.03 rad inside the limits": dataclasses.replace(SimulationConfig(), physics_dt=1 / 120,
+                                                                          substeps=2),
+    "default (v2): 180 Hz x 3, end-stop 0.03 rad inside the limits": SimulationConfig(),
 }
 
 
