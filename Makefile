@@ -28,8 +28,10 @@ install: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
-# After a change meant to change results (a reward, a passing score, the physics): the smoke runs' CSVs that the
-# training tests compare byte for byte are rewritten from this machine's runs; commit them with the change.
+# After a change meant to change results (a reward, a passing score, the physics), or on a CPU with no golden set: the
+# smoke runs' CSVs that the training tests compare byte for byte are written from this machine's runs into this CPU's
+# set (tests/experiments/golden/<capability>-<system>-<vendor>-<family>-<model>, created if new; REPRO_GOLDEN_SET=<name>
+# writes another); commit them with the change. docs/testing.md.
 golden: $(STAMP)
 	$(BIN)/python -m pytest -q tests/experiments/test_training.py --regenerate-golden -k "trains_at_smoke or deployment"
 

@@ -1,4 +1,4 @@
-"""The `repro` command: list, status, plan, run, reproduce, figures, bench, render, inspect."""
+"""The `repro` command: list, status, plan, run, reproduce, figures, bench, render, inspect, ladder."""
 
 from __future__ import annotations
 
@@ -19,8 +19,16 @@ from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments import budget
 from repro.experiments.device import DEFAULT_DEVICE, DEVICE_SPELLINGS, parse_device
 from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
-from repro.experiments.registry import CAMPAIGN_SEEDS, DEFAULT_CAMPAIGN_SEEDS, EXPERIMENTS, Experiment, campaign
+from repro.experiments.registry import (
+    CAMPAIGN_SEEDS,
+    DEFAULT_CAMPAIGN_SEEDS,
+    EXPERIMENTS,
+    Experiment,
+    campaign,
+    with_rewards,
+)
 from repro.machine import cpuinfo
+from repro.rewards.skills import DEFAULT_REWARDS, REWARD_VERSIONS
 
 if TYPE_CHECKING:
     from repro.experiments.plan import RunPlan
@@ -159,6 +167,10 @@ def _plan(args, name: str):
         if experiment.is_deployment:
             raise UsageError(f"--reward-graph trains a new policy; {name!r} deploys the trained full policy")
         experiment = with_reward_graph(experiment, args.reward_graph)
+    rewards = getattr(args, "rewards", None)
+    if rewards is not None and rewards != DEFAULT_REWARDS and experiment.is_deployment:
+        raise UsageError(f"--rewards {rewards} trains a new policy; {name!r} deploys the trained full policy")
+    experiment = with_rewards(experiment, rewards)  # named <experiment>-rewards_<version> unless v1
     return RunPlan(experiment, _preset(args), args.seed, Path(args.results), args.backend, args.ray_address)
 
 
@@ -186,6 +198,8 @@ def _same_command(args, name: str, resume: bool = True) -> str:
         parts += ["--results", str(args.results)]
     if getattr(args, "reward_graph", None):
         parts += ["--reward-graph", str(args.reward_graph)]
+    if getattr(args, "rewards", None):
+        parts += ["--rewards", args.rewards]
     if getattr(args, "device", DEFAULT_DEVICE) != DEFAULT_DEVICE:
         parts += ["--device", args.device]
     return " ".join(parts + (["--resume"] if resume else []))
@@ -371,9 +385,8 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_figures(args) -> int:
-    from repro.plots import drawable_preset, stale_figures
+    from repro.plots import documents, stale_figures
     from repro.plots.figures import main as draw_figures
-    from repro.results import load_results
 
     _check_writable(Path(args.out), "figures")
     if args.study:
@@ -382,14 +395,17 @@ def cmd_figures(args) -> int:
         for path in write_study(Path(args.results), Path(args.out), args.study):
             print(path)
         return 0
-    preset = args.preset or drawable_preset(load_results(args.results))
 
     def log(line: str) -> None:
         print(line.replace("pass preset= to draw those", "pass --preset NAME to draw those"), file=sys.stderr)
 
-    written = draw_figures(Path(args.results), Path(args.out), preset=preset, log=log, seeds=args.seeds)
+    written = draw_figures(Path(args.results), Path(args.out), preset=args.preset, log=log, seeds=args.seeds,
+                           force=args.force, workers=args.jobs)  # fmt: skip
     for path in written:
         print(path)
+    for document in documents.documents():  # README.md and docs/*.md show some of the tables: filled from them
+        if changed := documents.fill(document, written):
+            print(f"{document}: {changed} table(s) filled in from {args.out}", file=sys.stderr)
     stale = stale_figures(Path(args.out), written)
     if stale and args.prune:
         for path in stale:
@@ -438,6 +454,23 @@ def cmd_inspect(args) -> int:
     print(inspect_policy(checkpoint, experiment, preset, robots=args.robots, seed=seed, steps=args.steps,
                          stochastic=not args.mean_actions, log=lambda line: print(line, file=sys.stderr),
                          record_in=record_in))  # fmt: skip
+    return 0
+
+
+def cmd_ladder(args) -> int:
+    """The ladder tables (`repro.rewards.ladder.report`); with --check, exit status 1 when graph's ladder breaks."""
+    from repro.rewards.canonical import ROBOTS as CANONICAL_ROBOTS
+    from repro.rewards.ladder import failures, report, structure_of
+
+    versions = args.rewards or list(REWARD_VERSIONS)
+    robots = args.robot or list(CANONICAL_ROBOTS)
+    print(report(versions, robots), end="")
+    broken = [f"{version} on {robot}, {line}" for version in versions for robot in robots
+              for line in failures(structure_of("graph", version), robot)]  # fmt: skip
+    if args.check and broken:
+        print(f"repro ladder: graph's ladder breaks in {len(broken)} place(s):\n  " + "\n  ".join(broken),
+              file=sys.stderr)  # fmt: skip
+        return 1
     return 0
 
 
@@ -499,6 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("name", choices=list(EXPERIMENTS), metavar="NAME", help=f"one of: {', '.join(EXPERIMENTS)}")
     run.add_argument("--resume", action="store_true", help="continue an unfinished run from its last checkpoint")
     run.add_argument("--reward-graph", metavar="JSON", help="train with your own reward structure (see README)")
+    run.add_argument("--rewards", choices=list(REWARD_VERSIONS), help=f"skill rewards' version (default "
+                     f"{DEFAULT_REWARDS}); another names the run <experiment>-rewards_<version> "
+                     "(docs/reward-ladder.md)")  # fmt: skip
     run.add_argument("--fork-from", metavar="RUN_FOLDER", help="start from the newest checkpoint of this "
                      "unfinished run (its rows before it copied), to try a change (--set, --reward-graph) from its "
                      "policy")  # fmt: skip
@@ -523,6 +559,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "verdict (default: the campaign's, as in reproduce)")  # fmt: skip
     figures.add_argument("--study", metavar="BASE", help="draw only the learning study of preset BASE and its "
                          "--set/--robot variants (study_BASE.png, .md) against their untrained floors")  # fmt: skip
+    figures.add_argument("--force", action="store_true", help="redraw every figure, also those whose inputs (runs, "
+                         "drawing code) are as when they were drawn")  # fmt: skip
+    figures.add_argument("--jobs", type=count(1), default=available_cores(), help="processes to draw in (default: "
+                         "one per core)")  # fmt: skip
     figures.set_defaults(func=cmd_figures)
 
     def checkpoint_options(command) -> None:
@@ -548,6 +588,15 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("--mean-actions", action="store_true", help="the policy's mean action (default: sampled "
                          "as in training)")  # fmt: skip
     inspect.set_defaults(func=cmd_inspect)
+
+    ladder = commands.add_parser("ladder", help="each reward structure's total at each stage of the developmental "
+                                 "path, at the margins robots reach (seconds, no simulation)")  # fmt: skip
+    ladder.add_argument("--rewards", action="append", choices=list(REWARD_VERSIONS),
+                        help="skill rewards' version to show (default: every one); repeatable")  # fmt: skip
+    ladder.add_argument("--robot", action="append", choices=sorted(ROBOTS), help="robot model (default: both)")
+    ladder.add_argument("--check", action="store_true", help="exit status 1 when graph's ladder does not rise at "
+                        "every step at every margin, or a look-alike pays as much as its stage")  # fmt: skip
+    ladder.set_defaults(func=cmd_ladder)
 
     timing = commands.add_parser("bench", help="simulation throughput vs the naive PyBullet baseline, one run",
                                  description=bench.__doc__.split("\n\n")[0])  # fmt: skip

@@ -2,7 +2,9 @@
 
 Every `import` in repro/ counts, at module level or inside a function (or under TYPE_CHECKING): an import moved
 into a function to break a cycle is still a cycle here. Imports inside functions are allowed only where they point
-downward anyway (the CLI loads a command's modules when it runs; heavy third-party packages load late).
+downward anyway (the CLI loads a command's modules when it runs; heavy third-party packages load late). Packages
+are layers too: with each module collapsed into its top package (`repro.envs`, `repro.rewards`, ...), the graph of
+packages has no cycle either, so two packages never lean on each other through different files.
 """
 
 import ast
@@ -107,6 +109,22 @@ def find_cycle(edges: dict[str, set[str]]) -> list[str]:
     return []
 
 
+def package_of(name: str) -> str:
+    """The top package (or top module) of a repro module: `repro.envs.batch` -> `repro.envs`, `repro.cli` itself."""
+    return ".".join(name.split(".")[:2])
+
+
+def package_graph(edges: dict[str, set[str]]) -> dict[str, set[str]]:
+    """`edges` between modules collapsed into edges between their top packages (imports within a package dropped)."""
+    packages: dict[str, set[str]] = {}
+    for source, targets in edges.items():
+        own = package_of(source)
+        packages.setdefault(own, set()).update(package_of(t) for t in targets if package_of(t) != own)
+        for target in targets:
+            packages.setdefault(package_of(target), set())
+    return packages
+
+
 def test_every_module_has_a_layer():
     """Each module of repro/ belongs to one layer of the table (a new module must be placed)."""
     for name in modules():
@@ -126,6 +144,23 @@ def test_no_import_cycle():
     """The module import graph, function-level imports included, is acyclic."""
     cycle = find_cycle(graph())
     assert not cycle, "import cycle: " + " -> ".join(cycle)
+
+
+def test_no_package_import_cycle():
+    """The graph of top packages (`repro.robot`, `repro.envs`, `repro.rewards`, `repro.experiments`, `repro.plots`,
+    ...; function-level imports included) is acyclic: `repro/rewards` never imports `repro/envs`, whichever file."""
+    cycle = find_cycle(package_graph(graph()))
+    assert not cycle, "package import cycle: " + " -> ".join(cycle)
+
+
+def test_the_package_check_sees_a_cycle_that_no_file_has():
+    """Two packages importing each other through different files: no module cycle, but a package cycle."""
+    edges = {"repro.envs.batch": {"repro.rewards.skills"}, "repro.rewards.skills": {"repro.envs.state"},
+             "repro.envs.state": set(), "repro.cli": {"repro.envs.batch"}}  # fmt: skip
+    assert find_cycle(edges) == []
+    assert package_graph(edges) == {"repro.envs": {"repro.rewards"}, "repro.rewards": {"repro.envs"},
+                                    "repro.cli": {"repro.envs"}}  # fmt: skip
+    assert find_cycle(package_graph(edges)) == ["repro.envs", "repro.rewards", "repro.envs"]
 
 
 def test_the_checker_sees_cycles_and_function_level_imports(tmp_path):

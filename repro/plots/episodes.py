@@ -3,8 +3,6 @@ and the robots passing, with the untrained floor as the last row; the per-run ta
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from repro.plots import SKILL_LABELS, stats
 from repro.results import SKILL_ORDER, Results, RunKey
 
@@ -56,16 +54,11 @@ def episode_table_markdown(results: Results, key: RunKey) -> str:
     ])  # fmt: skip
 
 
-def write_episode_tables(results: Results, out_dir: Path, experiments: list[str]) -> list[Path]:
-    """The table of every run of `experiments` in `results` that has a complete episode; returns the files."""
+def episode_table_runs(results: Results, experiments: list[str]) -> list[RunKey]:
+    """The runs of `experiments` in `results` that have a complete episode, in `experiments`' order then by seed."""
     found = results.episodes[["experiment", "preset", "seed"]].drop_duplicates().itertuples(index=False)
-    keys = [RunKey(k.experiment, k.preset, int(k.seed)) for k in found if k.experiment in experiments]
-    written = []
-    for key in sorted(keys, key=lambda k: (experiments.index(k.experiment), k.seed)):
-        path = out_dir / EPISODE_TABLE_FILE.format(experiment=key.experiment, seed=key.seed)
-        path.write_text(episode_table_markdown(results, key), encoding="utf-8")
-        written.append(path)
-    return written
+    keys = [RunKey(str(k.experiment), str(k.preset), int(k.seed)) for k in found if k.experiment in experiments]
+    return sorted(keys, key=lambda k: (experiments.index(k.experiment), k.seed))
 
 
-__all__ = ["EPISODE_TABLE_FILE", "episode_table_markdown", "write_episode_tables"]
+__all__ = ["EPISODE_TABLE_FILE", "episode_table_markdown", "episode_table_runs"]

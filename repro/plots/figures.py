@@ -1,8 +1,9 @@
 """The paper's figures, redrawn from results/ alone (`repro figures`, `make figures`).
 
 Drawing functions take `(data, ax=None)` and return the Axes; figure builders return a matplotlib `Figure`
-(made without pyplot, so no GUI backend is touched: PNGs are written by Agg); `main` saves them all under stable
-file names. Statistics come from `repro.plots.stats`.
+(made without pyplot, so no GUI backend is touched: PNGs are written by Agg), laid out by `drawing.Margins`;
+`figure_jobs` lists every figure and table of a pass, and `main` draws those whose inputs changed, under stable file
+names (`repro.plots.drawing`). Statistics come from `repro.plots.stats`.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +32,26 @@ from repro.plots import (
     STRUCTURE_ABLATIONS,
     TRAINING_EXPERIMENTS,
     UNTRAINED_EXPERIMENTS,
+    drawable_preset,
     floor_experiment,
     stats,
 )
 from repro.plots.claims import claims_markdown
-from repro.plots.episodes import write_episode_tables
-from repro.plots.forks import write_forks
+from repro.plots.drawing import (
+    Job,
+    Margins,
+    categorical,
+    code_digest,
+    draw_jobs,
+    job_digest,
+    pass_digest,
+    read_manifest,
+    run_digests,
+    write_gallery,
+    write_manifest,
+)
+from repro.plots.episodes import EPISODE_TABLE_FILE, episode_table_markdown, episode_table_runs
+from repro.plots.forks import fork_jobs
 from repro.results import POSE_ORDER, SKILL_ORDER, Results, ResultsError, RunKey, load_results
 from repro.robot.clamp import clamp_coefficient
 
@@ -72,12 +88,20 @@ PASS_TIMES_FILE = "pass_times.md"
 CLAIMS_FILE = "claims.md"
 POSES_FILE = "poses.md"
 DIAGNOSTICS_FILE = "diagnostics_{experiment}_seed{seed}.png"
+RENDER_FILE = "learned_actions.png"  # `repro render`'s filmstrip (repro.experiments.rendering), shown in the gallery
 
 UNTRAINED = floor_experiment(REFERENCE_EXPERIMENT)  # the method's floor: the initial policy played with no updates
 TRAINING = (*TRAINING_EXPERIMENTS, *UNTRAINED_EXPERIMENTS)  # the registry's order: legends and tables read the same
 DEPLOYMENTS = (DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS)
 FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.1, "alpha": 0.9}
 FLOOR_LABEL = "{floor} median (floor)"  # the floor's experiment, e.g. untrained
+
+
+# Each kind of figure's layout (inches; see drawing.Margins): what constrained layout gave them.
+TRAINING_MARGINS = Margins(top=0.95, bottom=0.80, hgap=0.73)
+COMPARISON_MARGINS = Margins(top=0.75, bottom=0.80, hgap=0.38)
+DEPLOYMENT_MARGINS = Margins(top=0.91, bottom=0.61, hgap=0.73)
+DIAGNOSTICS_MARGINS = Margins(top=0.73, bottom=0.48, hgap=0.36)
 
 
 def _axes(ax: Axes | None) -> Axes:
@@ -294,7 +318,7 @@ def training_figure(results: Results, experiment: str) -> Figure:
     if in_progress:  # no complete episode has epoch rows yet: show the episode being played
         chosen = stats.last_episode(data.epochs)
 
-    fig = Figure(figsize=(2 * PANEL_SIZE[0], 3 * PANEL_SIZE[1] + 0.9), layout="constrained")
+    fig = Figure(figsize=(2 * PANEL_SIZE[0], 3 * PANEL_SIZE[1] + 0.9))
     (ax_a, ax_b), (ax_c, ax_d), (ax_e, ax_f) = fig.subplots(3, 2)
     plot_max_reward(quartiles, ax_a, floor=floor.get("max_reward"))
     ax_a.set_title("(a) Maximum reward over all episodes")
@@ -331,12 +355,12 @@ def training_figure(results: Results, experiment: str) -> Figure:
     notes += [f"seed {seed}: no complete episode yet" for seed in sorted(k.seed for k in set(data.runs) - set(shown))]
     fig.suptitle(f"Training {experiment}: {title}\n{stats.scale_label(shown)}\n{'; '.join(notes)}")
     _legend(fig, ax_a if not quartiles.empty else ax_b)
-    return fig
+    return TRAINING_MARGINS.apply(fig)
 
 
 def _skill_comparisons(quartiles: pd.DataFrame) -> tuple[Figure, list[Axes]]:
     """One `plot_skill_comparison` panel per skill, on shared axes."""
-    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.8), layout="constrained")
+    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.8))
     axes = list(fig.subplots(2, 3, sharex=True, sharey=True).ravel())
     for ax, skill in zip(axes, SKILL_ORDER, strict=True):
         plot_skill_comparison(quartiles, ax, skill=skill)
@@ -369,7 +393,7 @@ def ablation_figure(results: Results) -> Figure:
         f"{stats.scale_label(runs)}{detail}; shaded: first to third quartile"
     )
     _legend(fig, axes[0])
-    return fig
+    return COMPARISON_MARGINS.apply(fig)
 
 
 def against_full_figure(results: Results, name: str) -> Figure:
@@ -394,7 +418,7 @@ def against_full_figure(results: Results, name: str) -> Figure:
     fig.suptitle(f"{name} against {REFERENCE_EXPERIMENT}: maximum reward per episode, seed(s) {seeds} of both\n"
                  f"{stats.scale_label(runs)}; shaded: first to third quartile")  # fmt: skip
     _legend(fig, axes[0])
-    return fig
+    return COMPARISON_MARGINS.apply(fig)
 
 
 def deployment_figure(results: Results) -> Figure:
@@ -424,7 +448,7 @@ def deployment_figure(results: Results) -> Figure:
             f"{REFERENCE_EXPERIMENT}) and of at least one of {[n for n in DEPLOYMENTS if n != DEPLOY_CONTROL]}"
         )
     shown = (REFERENCE_EXPERIMENT, *DEPLOYMENTS)
-    fig = Figure(figsize=(len(shown) * PANEL_SIZE[0] * 0.75, 2 * PANEL_SIZE[1] + 0.8), layout="constrained")
+    fig = Figure(figsize=(len(shown) * PANEL_SIZE[0] * 0.75, 2 * PANEL_SIZE[1] + 0.8))
     grid = fig.add_gridspec(2, len(shown))
     top = [fig.add_subplot(grid[0, 0])]
     top += [fig.add_subplot(grid[0, i], sharex=top[0], sharey=top[0]) for i in range(1, len(shown))]
@@ -456,7 +480,7 @@ def deployment_figure(results: Results) -> Figure:
     runs = {k: v for k, v in stats.with_episodes(results).items() if k.experiment in shown}
     fig.suptitle(f"Testing the trained full model with a switch removed at deployment\n{stats.scale_label(runs)}")
     _legend(fig, top[0])
-    return fig
+    return DEPLOYMENT_MARGINS.apply(fig)
 
 
 def skill_acquisition_markdown(results: Results) -> str:
@@ -654,7 +678,7 @@ def diagnostics_figure(results: Results, experiment: str, seed: int) -> Figure:
         raise ResultsError(f"{results.root}: no diagnostics rows for {experiment!r} seed {seed}")
     config = next(iter(data.runs.values()), {}).get("config") or {}
     rl = ((config.get("rl_games") or {}).get("config") or {}) if isinstance(config, Mapping) else {}
-    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.6), layout="constrained")
+    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 0.6))
     axes = fig.subplots(2, 3, sharex=True).ravel()
     x = rows["update"].to_numpy()
     starts = rows.groupby("episode")["update"].min().to_numpy()[1:]  # first update of each later episode
@@ -674,8 +698,9 @@ def diagnostics_figure(results: Results, experiment: str, seed: int) -> Figure:
                     label=label, gid=column)  # fmt: skip
         if log and any((rows[c] > 0).any() for c, _ in series):
             ax.set_yscale("log")
-        for start in starts:
-            ax.axvline(start, color="0.8", linewidth=0.8, zorder=0)
+        if len(starts):  # one collection of full-height lines, not a line each (the same picture, drawn faster)
+            ax.vlines(starts, 0, 1, transform=ax.get_xaxis_transform(), colors="0.8", linewidth=0.8, zorder=0,
+                      gid="episode_starts")  # fmt: skip
         if len(series) > 1:
             ax.legend(fontsize=7)
         ax.set_title(title, fontsize=10)
@@ -692,7 +717,7 @@ def diagnostics_figure(results: Results, experiment: str, seed: int) -> Figure:
         f"Training diagnostics: {experiment}, seed {seed}; lr schedule {schedule}\n{stats.scale_label(data.runs)}; "
         "grey lines: episode starts"
     )
-    return fig
+    return DIAGNOSTICS_MARGINS.apply(fig)
 
 
 def choose_preset(results: Results, preset: str | None = None) -> str:
@@ -712,89 +737,176 @@ def choose_preset(results: Results, preset: str | None = None) -> str:
     return ranked[0]
 
 
+def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
+                log: Callable[[str], None] | None = None) -> list[Job]:  # fmt: skip
+    """Every figure and table a pass draws from preset `chosen`, in the order a reader should see them.
+
+    Each job reads the runs it names alone (see `repro.plots.drawing`): a training figure its experiment's runs and
+    its floor's, a comparison the experiments it compares, a table every run at the preset.
+
+    Args:
+        everything: All runs (forks sit at other presets than their parent's).
+        chosen: The preset drawn.
+        seeds: Seeds per experiment the claims table waits for (default: the campaign's).
+        log: Receives one line per figure there are no results for.
+
+    Returns:
+        The jobs.
+    """
+    log = log or (lambda message: None)
+    results = everything.select(preset=chosen)
+    known = set(TRAINING) | set(DEPLOYMENTS)
+    own = sorted(set(results.experiments) - known)  # a user's own experiments (e.g. a custom reward graph)
+
+    def runs(*names: str | None) -> frozenset[RunKey]:
+        return frozenset(k for k in results.runs if k.experiment in names)
+
+    every = frozenset(results.runs)
+    has_rows = set(results.episodes["experiment"]) | set(results.epochs["experiment"])
+    training, comparisons, figures, tables = [], [], [], []
+    for name in [*TRAINING, *own]:
+        file = TRAINING_FILE.format(experiment=name)
+        if name not in has_rows:
+            log(f"skipped {file}: no results for {name!r} at preset {chosen!r}")
+            continue
+        what = EXPERIMENT_TITLES.get(name, f"{name}, your own experiment")
+        training.append(Job(file, f"training `{name}` ({what}): each skill's best reward per episode, within the "
+                            "best episode, gated, and the robots passing, beside its untrained floor",
+                            runs(name, floor_experiment(name)), partial(training_figure, experiment=name)))  # fmt: skip
+    comparisons.append(Job(ABLATION_FILE, "the reward structures (`single`, `sum`, `linear`, `tree`) against "
+                           "`full`: each skill's best reward per episode", runs(REFERENCE_EXPERIMENT,
+                           *STRUCTURE_ABLATIONS), ablation_figure))  # fmt: skip
+    comparisons.append(Job(DEPLOYMENT_FILE, "the trained `full` policy played with the CPG or the clamp removed, "
+                           "against the same policy played with nothing removed", runs(REFERENCE_EXPERIMENT,
+                           *DEPLOYMENTS), deployment_figure))  # fmt: skip
+    for name in own:
+        comparisons.append(Job(AGAINST_FULL_FILE.format(experiment=name), f"`{name}` against `full` at the seeds "
+                               "both have: the before and after of a change", runs(REFERENCE_EXPERIMENT, name),
+                               partial(against_full_figure, name=name)))  # fmt: skip
+    episodes = set(results.episodes["experiment"])
+    if set(TRAINING) & episodes:
+        tables.append(Job(ACQUISITION_FILE, "the episode in which the median robot first passes each skill, every "
+                          "training experiment beside the paper", every, skill_acquisition_markdown))  # fmt: skip
+    else:
+        log(f"skipped {ACQUISITION_FILE}: no complete training episode at preset {chosen!r}")
+    if episodes:
+        tables.append(Job(CLAIMS_FILE, "each claim of the paper, our number, its spread across seeds and a verdict",
+                          every, partial(claims_markdown, seeds=seeds), f"seeds={seeds}"))  # fmt: skip
+        tables.append(Job(SUCCESS_FILE, "robots passing each skill in each run's last episode, and their median "
+                          "time to pass", every, success_markdown))  # fmt: skip
+        tables.append(Job(PASS_TIMES_FILE, "when in its episode each skill was first passed, and the share of its "
+                          "torque the clamp gave the robot then", every, pass_times_markdown))  # fmt: skip
+        if not results.poses.empty:
+            tables.append(Job(POSES_FILE, "where the inspected policies' robots spend the second half of an "
+                              "episode: supine, prone, on hands and knees, sitting...", every, poses_markdown))
+        else:
+            log(f"skipped {POSES_FILE}: no policy inspected at preset {chosen!r} (`repro inspect` records where its "
+                "robots are)")  # fmt: skip
+    diagnostics = sorted({RunKey(*k) for k in results.diagnostics[["experiment", "preset", "seed"]].astype(
+        {"experiment": str, "preset": str}).itertuples(index=False)},
+        key=lambda k: (_experiment_order(pd.Series([k.experiment]))[0], k.seed))  # fmt: skip
+    for key in diagnostics:
+        figures.append(Job(DIAGNOSTICS_FILE.format(experiment=key.experiment, seed=key.seed),
+                           f"training diagnostics of `{key.experiment}` seed {key.seed}, per learner update: learning "
+                           "rate, KL, action noise, entropy, value loss, clip fraction", frozenset({key}),
+                           partial(diagnostics_figure, experiment=key.experiment, seed=key.seed)))  # fmt: skip
+    for key in episode_table_runs(results, [*TRAINING_EXPERIMENTS, *own]):
+        tables.append(Job(EPISODE_TABLE_FILE.format(experiment=key.experiment, seed=key.seed),
+                          f"`{key.experiment}` seed {key.seed}: the median robot's best raw reward per episode and "
+                          "the robots passing, beside the floor", frozenset({key}) | runs(floor_experiment(
+                          key.experiment)), partial(episode_table_markdown, key=key)))  # fmt: skip
+    forks = fork_jobs(everything, chosen)
+    against = [j for j in comparisons if j.name.startswith("against_full_")]
+    comparisons = [j for j in comparisons if j not in against]
+    return [*training[:1], *comparisons, *training[1:], *against, *[j for j in forks if j.is_figure], *figures,
+            *structure_jobs(), *tables, *[j for j in forks if not j.is_figure]]
+
+
 def main(
     results_dir: str | os.PathLike,
     out_dir: str | os.PathLike,
     preset: str | None = None,
     log: Callable[[str], None] | None = None,
     seeds: int | None = None,
+    *,
+    results: Results | None = None,
+    force: bool = False,
+    workers: int = 1,
 ) -> list[Path]:
-    """Draw every figure there is data for, from `results_dir` into `out_dir`.
+    """Draw every figure there is data for, from `results_dir` into `out_dir`, skipping those already drawn from
+    the same inputs.
 
     Figures are drawn from one preset (see `choose_preset`), so no figure mixes scales. An experiment without
-    results is skipped with a message; a run still in progress contributes the episodes it has.
+    results is skipped with a message; a run still in progress contributes the episodes it has. A figure or table
+    whose runs' files, drawing code and parameters are those it was last drawn from (`drawing.MANIFEST_FILE`) is
+    not drawn again; when nothing at all changed, the results are not even loaded. `out_dir/README.md` is the
+    gallery of the figures.
 
     Args:
         results_dir: The results root.
         out_dir: Where figures go (created if needed).
-        preset: Preset to draw; the largest-scale one present when None.
+        preset: Preset to draw; when None, the largest-scale one with a complete episode (`drawable_preset`), else
+            the largest-scale one present.
         log: Receives one line per skipped figure or notice (default: standard error).
         seeds: Seeds per experiment the claims table waits for (default: the campaign's, full 3, every other 2).
+        results: `results_dir` already loaded (so a caller that loaded it does not load it twice).
+        force: Draw everything, whatever was drawn before.
+        workers: Processes to draw in (figures are independent; forked, they share the loaded rows).
 
     Returns:
-        The files written.
+        The files of the pass, drawn or already up to date, and the gallery.
 
     Raises:
         ResultsError: The results folder is missing or does not follow the schema (naming the file and problem).
     """
     log = log or (lambda message: print(message, file=sys.stderr))
-    everything = load_results(results_dir)
-    chosen = choose_preset(everything, preset)
+    out = Path(out_dir)
+    digests, code = run_digests(results_dir), code_digest()
+    whole = pass_digest(digests, code, f"preset={preset} seeds={seeds}")
+    manifest = read_manifest(out)
+    before = manifest["files"]
+    if not force and manifest.get("pass") == whole and before and all((out / name).exists() for name in before):
+        log(f"nothing changed since the last pass (results, drawing code, arguments): all {len(before)} files are up "
+            "to date, none redrawn (--force redraws them)")  # fmt: skip
+        gallery = write_gallery(out, _shown(out, [(n, e["caption"]) for n, e in before.items()]),
+                                manifest.get("title", ""))  # fmt: skip
+        return [*(out / name for name in before), gallery]
+    everything = categorical(results if results is not None else load_results(results_dir))
+    chosen = choose_preset(everything, preset or drawable_preset(everything))
     others = sorted(set(everything.presets()) - {chosen})
     if others:
         log(f"drawing preset {chosen!r}; not drawn: runs at preset(s) {others} (pass preset= to draw those)")
-    results = everything.select(preset=chosen)
-    known = set(TRAINING) | set(DEPLOYMENTS)
-    own = sorted(set(results.experiments) - known)  # a user's own experiments (e.g. a custom reward graph)
-    out = Path(out_dir)
+    jobs = figure_jobs(everything, chosen, seeds, log)
+    wanted = {job.name: job_digest(job, digests, code) for job in jobs}
+    unchanged = [j for j in jobs if not force and before.get(j.name, {}).get("digest") == wanted[j.name]
+                 and (out / j.name).exists()]  # fmt: skip
+    todo = [j for j in jobs if j not in unchanged]
     out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-
-    def save(figure: Figure, name: str) -> None:
-        path = out / name
-        figure.savefig(path, dpi=DPI)
-        written.append(path)
-
-    has_rows = set(results.episodes["experiment"]) | set(results.epochs["experiment"])
-    for name in [*TRAINING, *own]:
-        if name in has_rows:
-            save(training_figure(results, name), TRAINING_FILE.format(experiment=name))
-        else:
-            log(f"skipped {TRAINING_FILE.format(experiment=name)}: no results for {name!r} at preset {chosen!r}")
-    _try(lambda: save(ablation_figure(results), ABLATION_FILE), ABLATION_FILE, log)
-    for name in own:
-        drawn = AGAINST_FULL_FILE.format(experiment=name)
-        _try(lambda name=name, drawn=drawn: save(against_full_figure(results, name), drawn), drawn, log)
-    _try(lambda: save(deployment_figure(results), DEPLOYMENT_FILE), DEPLOYMENT_FILE, log)
-    if set(TRAINING) & set(results.episodes["experiment"]):
-        path = out / ACQUISITION_FILE
-        path.write_text(skill_acquisition_markdown(results), encoding="utf-8")
-        written.append(path)
-    else:
-        log(f"skipped {ACQUISITION_FILE}: no complete training episode at preset {chosen!r}")
-    if not results.episodes.empty:
-        tables = ((SUCCESS_FILE, success_markdown(results)), (PASS_TIMES_FILE, pass_times_markdown(results)),
-                  (CLAIMS_FILE, claims_markdown(results, seeds)))
-        if not results.poses.empty:
-            tables += ((POSES_FILE, poses_markdown(results)),)
-        else:
-            log(f"skipped {POSES_FILE}: no policy inspected at preset {chosen!r} (`repro inspect` records where its "
-                "robots are)")  # fmt: skip
-        for name, text in tables:
-            path = out / name
-            path.write_text(text, encoding="utf-8")
-            written.append(path)
-    for key in sorted({RunKey(*k) for k in results.diagnostics[["experiment", "preset", "seed"]].itertuples(
-            index=False)}, key=lambda k: (_experiment_order(pd.Series([k.experiment]))[0], k.seed)):  # fmt: skip
-        save(diagnostics_figure(results, key.experiment, key.seed),
-             DIAGNOSTICS_FILE.format(experiment=key.experiment, seed=key.seed))  # fmt: skip
-    written += write_episode_tables(results, out, [*TRAINING_EXPERIMENTS, *own])
-    written += write_forks(everything, out, chosen, DPI)  # forks are at other presets than their parent's
-    if results.legacy_runs:
-        stale = ", ".join(sorted(k.folder() for k in results.legacy_runs))
+    skipped = dict(zip((j.name for j in todo), draw_jobs(todo, everything, out, workers), strict=True))
+    for message in filter(None, skipped.values()):
+        log(message)
+    if unchanged:
+        log(f"not redrawn, their inputs unchanged (--force redraws them): {', '.join(j.name for j in unchanged)}")
+    done = [j for j in jobs if not skipped.get(j.name)]
+    title = f"preset {chosen}"
+    write_manifest(out, whole, [(j, wanted[j.name]) for j in done], title)
+    legacy = everything.select(preset=chosen).legacy_runs
+    if legacy:
+        stale = ", ".join(sorted(k.folder() for k in legacy))
         log(f"old episodes.csv (no gated rewards or pass steps; re-run to get them): {stale}")
-    written += _diagrams(out, log)
-    return written
+    gallery = write_gallery(out, _shown(out, [(j.name, j.caption) for j in done]), title)
+    return [*(out / j.name for j in done), gallery]
+
+
+def _shown(out: Path, entries: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """The gallery's entries: the pass's outputs with, after the first (`full`'s training), the filmstrips `repro
+    render` left in `out` or a folder of it (not drawn from results: shown, never redrawn)."""
+    found = [out / RENDER_FILE] + sorted(out.glob(f"*/{RENDER_FILE}"))
+    caption = ("`repro render`'s filmstrip of a trained policy ({}): the furthest of a few robots, a frame at each "
+               "quarter of the episode and at each skill's first pass")  # fmt: skip
+    rendered = [(p.relative_to(out).as_posix(), caption.format(f"`{p.parent.name}`" if p.parent != out else "`full`"))
+                for p in found if p.exists()]  # fmt: skip
+    return [*entries[:1], *rendered, *entries[1:]]
 
 
 def poses_markdown(results: Results) -> str:
@@ -830,21 +942,20 @@ def poses_markdown(results: Results) -> str:
     ])  # fmt: skip
 
 
-def _try(draw: Callable[[], None], name: str, log: Callable[[str], None]) -> None:
-    """Draw a comparison figure, or say why it is skipped when the data it compares are not there yet."""
-    try:
-        draw()
-    except ResultsError as error:
-        log(f"skipped {name}: {error}")
+def structure_jobs() -> list[Job]:
+    """The reward structures' diagrams (drawn from the structures' data: the job's parameters, no results)."""
+    from repro.plots.diagrams import STRUCTURE_FILE
+    from repro.rewards.structures import STRUCTURES
+
+    return [Job(STRUCTURE_FILE.format(name=name), f"the `{name}` reward structure: skills, and edges with their "
+                "passing scores", frozenset(), partial(_diagram, structure=structure), repr(structure),
+                {"bbox_inches": "tight"}) for name, structure in STRUCTURES.items()]  # fmt: skip
 
 
-def _diagrams(out: Path, log: Callable[[str], None]) -> list[Path]:
-    try:
-        from repro.plots.diagrams import draw_all_structures
-    except ImportError as error:
-        log(f"skipped reward-structure diagrams: {error}")
-        return []
-    return [Path(p) for p in draw_all_structures(out)]
+def _diagram(results: Results, structure) -> Figure:
+    from repro.plots.diagrams import draw_structure
+
+    return draw_structure(structure).figure
 
 
 def _robots(results: Results, experiment: str) -> str:
@@ -876,6 +987,7 @@ __all__: Sequence[str] = [
     "choose_preset",
     "deployment_figure",
     "diagnostics_figure",
+    "figure_jobs",
     "main",
     "pass_times_markdown",
     "plot_deployment_ratio",
@@ -883,7 +995,9 @@ __all__: Sequence[str] = [
     "plot_pass_fraction",
     "plot_progression",
     "plot_skill_comparison",
+    "poses_markdown",
     "skill_acquisition_markdown",
+    "structure_jobs",
     "success_markdown",
     "training_figure",
 ]

@@ -9,12 +9,14 @@ is found by its run.json's `forked_from`, whose folder ends in the parent's `<ex
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import pandas as pd
 from matplotlib.figure import Figure
 
 from repro.plots import SKILL_LABELS, floor_experiment, stats
+from repro.plots.drawing import Job, Margins
 from repro.results import Results, RunKey
 
 FORK_SKILLS = ("roll_over", "kneel", "crouch", "crawl")  # the skills a stalled cpu-preset run is between
@@ -24,6 +26,7 @@ PARENT_COLOUR = "0.15"
 FORK_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 BAND_ALPHA = 0.15
 FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.0, "color": "0.5"}
+FORK_MARGINS = Margins(top=0.51, bottom=0.60, hgap=0.0)  # inches, see drawing.Margins: constrained layout's
 
 
 def forks_of(results: Results, parent: RunKey) -> dict[RunKey, int]:
@@ -67,7 +70,7 @@ def fork_figure(results: Results, parent: RunKey) -> Figure:
     """The parent's and its forks' median best reward per episode, one panel per skill in `FORK_SKILLS`."""
     forks = forks_of(results, parent)
     floor = _floor(results, parent)
-    figure = Figure(figsize=(3.2 * len(FORK_SKILLS), 3.4), layout="constrained")
+    figure = Figure(figsize=(3.2 * len(FORK_SKILLS), 3.4))
     axes = figure.subplots(1, len(FORK_SKILLS), sharey=True)
     curves = [(parent, 0, PARENT_COLOUR, f"parent {parent.folder()}")]
     curves += [(key, start, FORK_COLOURS[i % len(FORK_COLOURS)], f"fork at episode {start + 1}: "
@@ -88,9 +91,10 @@ def fork_figure(results: Results, parent: RunKey) -> Figure:
         ax.set_ylim(0, 1.02)
     axes[0].set_ylabel("best raw reward (median robot)")
     handles, labels = axes[0].get_legend_handles_labels()
-    figure.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 3), fontsize="small")
+    columns = min(len(labels), 3)
+    figure.legend(handles, labels, loc="outside lower center", ncols=columns, fontsize="small")
     figure.suptitle(f"forks of {parent.folder()}: {stats.scale_label({parent: results.runs[parent]})}")
-    return figure
+    return FORK_MARGINS.apply(figure, legend_rows=-(-len(labels) // columns))
 
 
 def fork_markdown(results: Results, parent: RunKey) -> str:
@@ -122,13 +126,17 @@ def fork_markdown(results: Results, parent: RunKey) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_forks(results: Results, out_dir: Path, preset: str, dpi: int) -> list[Path]:
-    """The figure and table of every run at `preset` with forks; returns the files written."""
-    written = []
+def fork_jobs(results: Results, preset: str) -> list[Job]:
+    """The figure and the table of every run at `preset` with forks, each drawn from the parent, its forks and the
+    parent's floor alone."""
+    jobs = []
     for parent in parents_with_forks(results, preset):
+        floor = floor_experiment(parent.experiment)
+        runs = frozenset({parent, *forks_of(results, parent)}) | frozenset(
+            k for k in results.runs if k.experiment == floor and k.preset == parent.preset)
         names = {"experiment": parent.experiment, "seed": parent.seed}
-        figure_path, table_path = out_dir / FORK_FILE.format(**names), out_dir / FORK_TABLE_FILE.format(**names)
-        fork_figure(results, parent).savefig(figure_path, dpi=dpi)
-        table_path.write_text(fork_markdown(results, parent), encoding="utf-8")
-        written += [figure_path, table_path]
-    return written
+        what = f"`{parent.folder()}` and the runs forked from it, the median robot's best reward per episode"
+        jobs.append(Job(FORK_FILE.format(**names), what, runs, partial(fork_figure, parent=parent)))
+        jobs.append(Job(FORK_TABLE_FILE.format(**names), what, runs, partial(fork_markdown, parent=parent)))
+    return jobs
+
