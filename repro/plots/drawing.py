@@ -10,6 +10,7 @@ thumbnail with its caption, in the jobs' order (the order a reader should see th
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import multiprocessing
@@ -133,13 +134,29 @@ def run_digests(results_dir: str | os.PathLike) -> dict[RunKey, str]:
 
 
 def code_digest() -> str:
-    """The digest of the drawing code (`DRAWING_CODE`) and the versions of the libraries that draw and count."""
+    """The digest of the drawing code (`DRAWING_CODE`) and the versions of the libraries that draw and count.
+
+    The code counts as its syntax tree without docstrings, so editing a comment, a docstring or the formatting
+    redraws nothing.
+    """
     package = Path(__file__).resolve().parents[1]
     digest = hashlib.sha1(f"matplotlib {_version('matplotlib')}, pandas {pd.__version__}".encode())
     for pattern in DRAWING_CODE:
         for path in sorted(package.glob(pattern)):
-            digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
+            digest.update(path.relative_to(package).as_posix().encode() + b"\0" + _code(path).encode())
     return digest.hexdigest()
+
+
+def _code(path: Path) -> str:
+    """A module's syntax tree without its docstrings, as text."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef) and body
+                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):  # fmt: skip
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
 
 
 def _version(module: str) -> str:

@@ -144,3 +144,18 @@ def test_margins_place_panels_as_constrained_layout_did():
         assert fig._suptitle.get_position()[1] == pytest.approx(1 - PAD / 4)
     gaps = [f.axes[1].get_position().x0 - f.axes[0].get_position().x1 for f in (narrow, wide)]
     assert gaps[1] > gaps[0] + 0.02  # the wide labels ("1e5"-style ticks) need more room
+
+
+def test_the_code_digest_ignores_docstrings_and_comments(tmp_path):
+    """Editing a docstring, a comment or the layout of the drawing code redraws nothing; changing the code does."""
+    from repro.plots.drawing import _code
+
+    def code(text: str) -> str:
+        path = tmp_path / "module.py"
+        path.write_text(text)
+        return _code(path)
+
+    base = code('"""Module."""\n\ndef f(x):\n    """Doc."""\n    return x + 1\n')
+    edited = '"""Other words."""\n\n\ndef f(x):  # a comment\n    """More."""\n    return (x\n            + 1)\n'
+    assert code(edited) == base
+    assert code('"""Module."""\n\ndef f(x):\n    """Doc."""\n    return x + 2\n') != base
