@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from repro.envs.physics import SimulationConfig
+from repro.envs.physics import PHYSICS, SimulationConfig
 from repro.machine import cpuinfo
 from repro.rewards.structures import DEFAULT_STRUCTURE, make_reward
 
@@ -65,8 +65,8 @@ BUSY_LOAD = 0.5  # 1-minute load average above which the table warns that other 
 
 
 def new_physics() -> SimulationConfig:
-    """The physics under test: `SimulationConfig()`, whatever the default is when the bench runs."""
-    return SimulationConfig()
+    """The physics under test: the candidate `v2` (`repro.envs.physics.PHYSICS`), beside today's default."""
+    return PHYSICS["v2"]
 
 
 def physics_name(config: SimulationConfig) -> str:

@@ -39,14 +39,15 @@ def test_json_has_every_rate_and_ratio(quick_run):
 
 
 def test_training_is_timed_under_the_old_and_the_new_physics(quick_run):
-    """Two training runs of one bench: the old physics (240 Hz x 4) and the default one; `train_new_over_old` is the
-    quotient of their robot-steps/s, and the default run gives the memory per robot at its robots per worker."""
-    from repro.envs.physics import SimulationConfig
+    """Two training runs of one bench: the default physics (240 Hz x 4) and the candidate v2; `train_new_over_old` is
+    the quotient of their robot-steps/s, and the candidate's run gives the memory per robot at its robots per
+    worker."""
+    from repro.envs.physics import PHYSICS
 
     old, new, ratios = quick_run["learner_old_physics"], quick_run["learner"], quick_run["ratios"]
     assert (old["physics_dt"], old["substeps"], old["physics"]) == (1 / 240, 4, "240 Hz x 4")
-    default = SimulationConfig()
-    assert (new["physics_dt"], new["substeps"]) == (default.physics_dt, default.substeps)
+    candidate = PHYSICS["v2"]
+    assert (new["physics_dt"], new["substeps"]) == (candidate.physics_dt, candidate.substeps)
     for row in (old, new):
         assert math.isfinite(row["robot_steps_per_s"]) and row["robot_steps_per_s"] > 0
         assert row["robots_per_worker"] == [2, 2] and len(row["worker_peak_rss_mb"]) == 2
@@ -67,7 +68,9 @@ def test_the_physics_swap_keeps_the_plans_robot_and_settling():
     assert (old.physics_dt, old.substeps) == (1 / 240, 4)
     assert (old.robot, old.settle_steps) == (plan.env.simulation.robot, plan.env.simulation.settle_steps) == (
         SMOKE.robot, SMOKE.settle_steps)  # fmt: skip
-    assert bench.with_physics(plan, bench.new_physics()).env == plan.env
+    assert bench.with_physics(plan, bench.OLD_PHYSICS).env == plan.env  # the default is the old physics
+    new = bench.with_physics(plan, bench.new_physics()).env.simulation
+    assert (new.physics_dt, new.substeps, new.end_stop) == (1 / 180, 3, True) and new.robot == SMOKE.robot
 
 
 def test_naive_baseline_is_the_as_is_model(quick_run):

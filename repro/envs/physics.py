@@ -13,18 +13,18 @@ from repro.envs.robots import DEFAULT_ROBOT
 class SimulationConfig:
     """Physics settings. docs/physics.md gives the evidence behind each default."""
 
-    # 180 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt (past 0.05
-    # rad at 120 and 180 Hz until the guard became an end-stop inside the limits); at 120 Hz V3 cannot do the
-    # scripted sit-up and creeps 1.5 cm at rest (docs/physics.md).
-    physics_dt: float = 1.0 / 180.0  # s, one PyBullet step
-    substeps: int = 3  # physics steps per control step (60 Hz control)
+    # 240 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt. An end-stop
+    # guard inside the limits fixes that at 120 and 180 Hz, but 120 Hz fails V3's scripted sit-up and 180 Hz V2_7's
+    # scripted roll-over (docs/physics.md), so the default stays at 240 Hz.
+    physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
+    substeps: int = 4  # physics steps per control step (60 Hz control)
     self_collision: bool = True
     solver_iterations: int = 20  # 50 costs 1.2x for no visible difference (README, physics checks)
     solver_residual_threshold: float = 1e-5  # 1e-4 (the probe's) lets a resting robot creep
     urdf_joint_damping: bool = False  # keep the URDF's placeholder <dynamics damping="1.0"> (applied explicitly)
     friction_anchor: bool = True  # Bullet's friction anchors: resting contacts hold instead of creeping
-    limit_margin: float = 0.03  # rad inside each joint limit where the limit guard stops a joint (`limit_guard`)
-    end_stop: bool = True  # the guard brakes as a mechanical end-stop, beyond the motor's torque (`limit_guard`)
+    limit_margin: float = 0.0  # rad inside each joint limit where the limit guard stops a joint (`limit_guard`)
+    end_stop: bool = False  # the guard brakes as a mechanical end-stop, beyond the motor's torque (`limit_guard`)
     lateral_friction: float = 0.8
     start_pose_fraction: float = 0.5  # random start angles span this fraction of each joint's range
     settle_steps: int = 90  # control steps with zero torque after placing the robot on the ground
@@ -38,10 +38,11 @@ class SimulationConfig:
 
 # Named physics settings (`Preset.physics`, `repro run --set physics=NAME`); run.json records the fields themselves.
 PHYSICS: dict[str, SimulationConfig] = {
-    # the first campaign's: 240 Hz x 4, a limit guard within the motor's torque
-    "v1": SimulationConfig(physics_dt=1.0 / 240.0, substeps=4, limit_margin=0.0, end_stop=False),
-    # the default: 3/4 of v1's physics steps, the guard an end-stop 0.03 rad inside the limits (docs/physics.md)
-    "v2": SimulationConfig(),
+    # the default, the first campaign's: 240 Hz x 4, a limit guard within the motor's torque
+    "v1": SimulationConfig(),
+    # a candidate, not adopted: 3/4 of v1's physics steps, the guard an end-stop 0.03 rad inside the limits; it fails
+    # the scripted roll-over on V2_7 (docs/physics.md)
+    "v2": SimulationConfig(physics_dt=1.0 / 180.0, substeps=3, limit_margin=0.03, end_stop=True),
 }
 
 

@@ -38,7 +38,12 @@ def _switches(experiment: Experiment) -> tuple[bool, bool, bool]:
 def floor_experiment(experiment: str) -> str | None:
     """The untrained control a training figure draws as its floor: the one played in the experiment's environment
     (its ego-centric, CPG and clamp switches: `untrained-no-clamp` for `no-clamp`), else the one in the method's
-    environment (`untrained`; also for a user's own experiment). None for an untrained control itself."""
+    environment (`untrained`; also for a user's own experiment). None for an untrained control itself. A run on
+    other skill rewards (`full-rewards_v2`, `registry.with_rewards`) is drawn over the control on the same rewards."""
+    base, on_other_rewards, version = experiment.partition("-rewards_")
+    if on_other_rewards:
+        floor = floor_experiment(base)
+        return None if floor is None else f"{floor}-rewards_{version}"
     if experiment in UNTRAINED_EXPERIMENTS:
         return None
     controls = [EXPERIMENTS[n] for n in UNTRAINED_EXPERIMENTS]

@@ -213,8 +213,8 @@ def test_a_run_recorded_before_an_option_existed_matches_only_the_options_old_va
 
 def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code():
     """The first campaign's committed runs stay reusable: apart from the code version, each run.json's fingerprint
-    is what its experiment, the cpu preset at the physics it was trained on (v1) and its seed give today; at today's
-    default physics they differ (a run never mixes two physics)."""
+    is what its experiment, the cpu preset (physics v1) and its seed give today; at physics v2 they differ (a run
+    never mixes two physics)."""
     from repro.cli import with_reward_graph
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
@@ -229,12 +229,12 @@ def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code()
         else:  # a run of `repro run BASE --reward-graph reward_graphs/GRAPH.json`, named BASE-GRAPH
             base = max((n for n in EXPERIMENTS if name.startswith(f"{n}-")), key=len)
             experiment = with_reward_graph(EXPERIMENTS[base], REPO / "reward_graphs" / f"{name[len(base) + 1:]}.json")
-        plan = RunPlan(experiment, dataclasses.replace(CPU, physics="v1"), seed=meta["seed"])
+        plan = RunPlan(experiment, CPU, seed=meta["seed"])
         runs.check_same_config(meta, run_fingerprint(plan), path.parent, resuming=False)  # raises on a difference
         if path.parent == REPO / "results" / "full" / "cpu-seed0":
             with pytest.raises(ReproError, match="physics_dt: run has 0.00416"):
-                runs.check_same_config(meta, run_fingerprint(dataclasses.replace(plan, preset=CPU)), path.parent,
-                                       resuming=False)  # fmt: skip
+                other = dataclasses.replace(plan, preset=dataclasses.replace(CPU, physics="v2"))
+                runs.check_same_config(meta, run_fingerprint(other), path.parent, resuming=False)
 
 
 def test_figures_ignore_an_empty_run_beside_a_complete_one(tmp_path, reference):

@@ -70,6 +70,10 @@ def test_each_training_experiment_has_the_floor_of_its_environment():
     assert floors.pop("untrained") is None and floors.pop("untrained-no-clamp") is None
     assert set(floors.values()) == {"untrained"} and floor_experiment("full-mygraph") == "untrained"
     assert set(EXPERIMENTS) <= set(EXPERIMENT_COLOURS)
+    # on other skill rewards the floor is the control on those rewards, never the first campaign's
+    assert floor_experiment("full-rewards_v2") == "untrained-rewards_v2"
+    assert floor_experiment("no-clamp-rewards_v2") == "untrained-no-clamp-rewards_v2"
+    assert floor_experiment("untrained-rewards_v2") is None
 
 
 def test_no_clamp_figure_draws_the_unclamped_floor(tmp_path):
