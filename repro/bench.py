@@ -15,8 +15,8 @@ ground under zero action (contact-heavy, the hard case) and under uniform random
 
 Also: shared memory against pipes for the vector env, where the single robot's step time goes, and a short training
 at the `cpu` preset (its robots flailing, PPO included, through rl_games as `repro run` drives it) run twice in the
-same bench: under the old physics (`OLD_PHYSICS`, 240 Hz x 4 substeps) and under the default one (`new_physics()`);
-`train_new_over_old` is their quotient (1.0 while the default is the old step). The training runs give the learner's
+same bench: under the default physics (`OLD_PHYSICS`, 240 Hz x 4 substeps) and under the candidate (`NEW_PHYSICS`,
+physics v2); `train_new_over_old` is their quotient. The training runs give the learner's
 share of wall time and the workers' peak memory per robot at the preset's robots per worker (peak RSS / robots).
 """
 
@@ -57,16 +57,12 @@ TARGET_TRAIN_OVER_NAIVE = 1.2  # robot-steps/s of cpu-preset training (PPO inclu
 TARGET_LEARNER_SHARE = 0.2  # of training wall time
 TARGET_TRAIN_NEW_OVER_OLD = 1.6  # cpu-preset training robot-steps/s, default physics over the old (issue 37)
 # The physics of every run before issue 37: 240 Hz, 4 substeps per 60 Hz control step, the rest as the default.
-OLD_PHYSICS = SimulationConfig(physics_dt=1.0 / 240.0, substeps=4)
+OLD_PHYSICS = PHYSICS["v1"]  # the default, 240 Hz x 4
+NEW_PHYSICS = PHYSICS["v2"]  # the candidate under test
 BATCH_ROBOTS = 16  # robots of the in-process batch row (a cpu-preset worker's share)
 QUICK_BATCH_ROBOTS = 2
 CASES = ("contact", "random")
 BUSY_LOAD = 0.5  # 1-minute load average above which the table warns that other work shared the cores
-
-
-def new_physics() -> SimulationConfig:
-    """The physics under test: the candidate `v2` (`repro.envs.physics.PHYSICS`), beside today's default."""
-    return PHYSICS["v2"]
 
 
 def physics_name(config: SimulationConfig) -> str:
@@ -346,7 +342,7 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
 
     The robots flail at full torque from the first step (the `no-clamp` experiment): a training episode's first
     epochs under the clamp's low torque, robots lying still, would time the cheapest part of the episode only.
-    `physics` (a `SimulationConfig`, default `new_physics()`) sets the time step (`with_physics`).
+    `physics` (a `SimulationConfig`, default `NEW_PHYSICS`) sets the time step (`with_physics`).
     """
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
@@ -359,7 +355,7 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     timer = _epoch_timer()
     with tempfile.TemporaryDirectory() as folder:
         plan = RunPlan(EXPERIMENTS.get_experiment(LEARNER_EXPERIMENT), preset, seed=0, results_dir=Path(folder))
-        plan = with_physics(plan, new_physics() if physics is None else physics)
+        plan = with_physics(plan, NEW_PHYSICS if physics is None else physics)
         params = rl_games_params(plan)
         params["config"].update(max_epochs=epochs, train_dir=folder, env_name=BENCH_ENV_NAME)
         runner = Runner(algo_observer=timer)
@@ -415,7 +411,7 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         (f"vector_{workers}", lambda: measure_vector(workers, robots, seconds)),
         (f"vector_{workers}_pipe", lambda: measure_vector(workers, robots, seconds, "pipe", cases=("random",))),
         ("learner_old_physics", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS)),
-        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs, new_physics())),
+        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs, NEW_PHYSICS)),
     ]
     for name, measure in steps:
         log(f"  measuring {name} ...", flush=True)

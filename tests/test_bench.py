@@ -69,7 +69,7 @@ def test_the_physics_swap_keeps_the_plans_robot_and_settling():
     assert (old.robot, old.settle_steps) == (plan.env.simulation.robot, plan.env.simulation.settle_steps) == (
         SMOKE.robot, SMOKE.settle_steps)  # fmt: skip
     assert bench.with_physics(plan, bench.OLD_PHYSICS).env == plan.env  # the default is the old physics
-    new = bench.with_physics(plan, bench.new_physics()).env.simulation
+    new = bench.with_physics(plan, bench.NEW_PHYSICS).env.simulation
     assert (new.physics_dt, new.substeps, new.end_stop) == (1 / 180, 3, True) and new.robot == SMOKE.robot
 
 

@@ -3,7 +3,6 @@ a preset and `repro plan` read it without loading PyBullet."""
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 from repro.envs.robots import DEFAULT_ROBOT
@@ -44,10 +43,3 @@ PHYSICS: dict[str, SimulationConfig] = {
     # the scripted roll-over on V2_7 (docs/physics.md)
     "v2": SimulationConfig(physics_dt=1.0 / 180.0, substeps=3, limit_margin=0.03, end_stop=True),
 }
-
-
-def physics(name: str, **changes) -> SimulationConfig:
-    """The named physics setting with `changes` (the robot model, settle steps) replaced."""
-    if name not in PHYSICS:
-        raise ValueError(f"unknown physics {name!r}; valid: {', '.join(PHYSICS)}")
-    return dataclasses.replace(PHYSICS[name], **changes)

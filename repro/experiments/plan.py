@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from repro.envs.icub_env import EnvConfig
-from repro.envs.physics import physics
+from repro.envs.physics import PHYSICS
 from repro.envs.vector import VectorEnv
 from repro.experiments.presets import Preset
 from repro.experiments.registry import Experiment
@@ -33,7 +33,7 @@ DEPLOYMENT_SEED_OFFSET = 10_000  # a deployment test's robots start from other p
 
 def env_config(experiment: Experiment, preset: Preset) -> EnvConfig:
     """The environment of an experiment at a preset: the experiment's switches, the preset's episode length."""
-    simulation = physics(preset.physics, robot=preset.robot)
+    simulation = dataclasses.replace(PHYSICS[preset.physics], robot=preset.robot)  # the preset checked the name
     if preset.settle_steps is not None:
         simulation = dataclasses.replace(simulation, settle_steps=preset.settle_steps)
     return dataclasses.replace(EnvConfig(), episode_steps=preset.episode_steps, ego_centric=experiment.ego_centric,

@@ -61,7 +61,7 @@ class Preset:
     num_workers: int | None = None  # simulation worker processes; None: one per core
     settle_steps: int | None = None  # overrides SimulationConfig.settle_steps when set
     robot: str = "icub-v3"  # the robot model (`repro.envs.robots.ROBOTS`); the paper trains the V3 iCub
-    physics: str = "v1"  # the physics setting (`repro.envs.simulation.PHYSICS`): time step and limit guard
+    physics: str = "v1"  # the physics setting (`repro.envs.physics.PHYSICS`): time step and limit guard
     root_height: bool = False  # EnvConfig.root_height: a reading of the paper's ego-centric frame to try (--set)
     ppo: PPOSettings = field(default_factory=PPOSettings)
 
