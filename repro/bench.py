@@ -14,9 +14,11 @@ ground under zero action (contact-heavy, the hard case) and under uniform random
 (c)  the vector env with 1 worker and with W workers, the same N robots (robot-steps per second, all robots).
 
 Also: shared memory against pipes for the vector env, where the single robot's step time goes, and a short training
-at the `cpu` preset (its robots flailing, PPO included, through rl_games as `repro run` drives it) run twice in the
-same bench: under the default physics (`OLD_PHYSICS`, 240 Hz x 4 substeps) and under the candidate (`NEW_PHYSICS`,
-physics v2); `train_new_over_old` is their quotient. The training runs give the learner's
+at the `cpu` preset (its robots flailing, PPO included, through rl_games as `repro run` drives it) run three times in
+the same bench: as before issue 37 (`OLD_PHYSICS`, 240 Hz x 4 substeps, torch's threads throughout), as `repro run`
+trains now (the same physics, one torch thread in the learner during rollouts: `LearnerThreads`), and under the
+candidate physics (`NEW_PHYSICS`, v2) as well; `train_new_over_old` is the last over the first,
+`thread_split_speedup` the second over the first. The training runs give the learner's
 share of wall time and the workers' peak memory per robot at the preset's robots per worker (peak RSS / robots).
 """
 
@@ -291,29 +293,32 @@ def _register_timed_env() -> None:
     env_configurations.register(BENCH_ENV_NAME, {"vecenv_type": BENCH_VECENV_TYPE, "env_creator": creator})
 
 
-def _epoch_timer():
+def _epoch_timer(split: bool):
     """An rl_games observer keeping each epoch's (env step, update, total) seconds from its hooks.
 
     Total: the difference of rl_games' running `total_time` (its own per-epoch time) at `after_print_stats`; env
     step: the timed adapter's seconds over the epoch; update: from `after_steps` (rollout done, dataset prepared) to
-    the epoch's `after_print_stats`.
+    the epoch's `after_print_stats`. `split`: the learner's torch threads as in training (`LearnerThreads`).
     """
-    from repro.experiments.rlgames_lib import AlgoObserver
+    from repro.experiments.training import LearnerThreads
 
-    class EpochTimer(AlgoObserver):
+    class EpochTimer(LearnerThreads):
         def __init__(self):
-            super().__init__()
+            super().__init__(split)
             self.epochs: list[tuple[float, float, float]] = []
             self.algo = None
             self._total = self._env = self._rollout_done = 0.0
 
         def after_init(self, algo):
+            super().after_init(algo)
             self.algo = algo
 
         def after_steps(self):
+            super().after_steps()
             self._rollout_done = time.perf_counter()
 
         def after_print_stats(self, frame, epoch_num, total_time):
+            super().after_print_stats(frame, epoch_num, total_time)
             env = self.algo.vec_env.step_seconds
             update = time.perf_counter() - self._rollout_done
             self.epochs.append((env - self._env, update, total_time - self._total))
@@ -336,13 +341,14 @@ def with_physics(plan, physics: SimulationConfig):
 
 
 def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOCHS,
-                    physics: SimulationConfig | None = None) -> dict[str, Any]:  # fmt: skip
+                    physics: SimulationConfig | None = None, split_threads: bool = True) -> dict[str, Any]:  # fmt: skip
     """A short rl_games training at the `cpu` preset (paper network): robot-steps/s, PPO included, the learner's
     share of wall time, and the workers' peak memory per robot at the preset's robots per worker.
 
     The robots flail at full torque from the first step (the `no-clamp` experiment): a training episode's first
     epochs under the clamp's low torque, robots lying still, would time the cheapest part of the episode only.
-    `physics` (a `SimulationConfig`, default `NEW_PHYSICS`) sets the time step (`with_physics`).
+    `physics` (a `SimulationConfig`, default `NEW_PHYSICS`) sets the time step (`with_physics`); `split_threads`
+    gives the learner one torch thread during rollouts, as training does (`LearnerThreads`).
     """
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
@@ -352,16 +358,19 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
 
     preset = CPU.with_overrides(num_robots=robots, num_workers=workers)
     _register_timed_env()
-    timer = _epoch_timer()
+    timer = _epoch_timer(split_threads)
     with tempfile.TemporaryDirectory() as folder:
         plan = RunPlan(EXPERIMENTS.get_experiment(LEARNER_EXPERIMENT), preset, seed=0, results_dir=Path(folder))
         plan = with_physics(plan, NEW_PHYSICS if physics is None else physics)
         params = rl_games_params(plan)
         params["config"].update(max_epochs=epochs, train_dir=folder, env_name=BENCH_ENV_NAME)
         runner = Runner(algo_observer=timer)
-        with contextlib.redirect_stdout(io.StringIO()):  # rl_games prints its config and every epoch
-            runner.load({"params": params})
-            runner.run({"train": True, "play": False, "checkpoint": None, "sigma": None})
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # rl_games prints its config and every epoch
+                runner.load({"params": params})
+                runner.run({"train": True, "play": False, "checkpoint": None, "sigma": None})
+        finally:
+            timer.restore_threads()
         peaks = [peak_rss_mb(pid) for pid in timer.algo.vec_env.env.worker_pids]
         timer.algo.vec_env.close()
     counted = timer.epochs[1:] or timer.epochs  # the first epoch carries one-time setup
@@ -373,6 +382,7 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
             "mini_epochs": preset.ppo.mini_epochs, "epochs_counted": len(counted), "env_step_s": env_s,
             "update_s": update_s, "total_s": total_s, "learner_share": 1.0 - env_s / total_s,
             "robot_steps_per_s": robot_steps / total_s, "physics": physics_name(plan.env.simulation),
+            "learner_threads_split": split_threads,
             "physics_dt": plan.env.simulation.physics_dt, "substeps": plan.env.simulation.substeps,
             "robots_per_worker": [len(r) for r in timer.algo.vec_env.env.slices], "worker_peak_rss_mb": peaks,
             "memory_per_robot_mb": sum(peaks) / preset.num_robots,
@@ -410,7 +420,8 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         ("vector_1", lambda: measure_vector(1, robots, seconds)),
         (f"vector_{workers}", lambda: measure_vector(workers, robots, seconds)),
         (f"vector_{workers}_pipe", lambda: measure_vector(workers, robots, seconds, "pipe", cases=("random",))),
-        ("learner_old_physics", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS)),
+        ("learner_old", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS, False)),
+        ("learner_default", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS)),
         ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs, NEW_PHYSICS)),
     ]
     for name, measure in steps:
@@ -435,13 +446,16 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         f"vector_{workers}_over_1_contact": _ratio(rate(many, "contact"), rate("vector_1", "contact")),
         f"vector_{workers}_over_1_random": _ratio(rate(many, "random"), rate("vector_1", "random")),
         "shm_over_pipe_random": _ratio(rate(many, "random"), rate(f"{many}_pipe", "random")),
-        "learner_share": results["learner"]["learner_share"],
-        "train_over_naive": _ratio(results["learner"]["robot_steps_per_s"], rate("naive", "contact")),
+        "learner_share": results["learner_default"]["learner_share"],
+        "train_over_naive": _ratio(results["learner_default"]["robot_steps_per_s"], rate("naive", "contact")),
         "train_new_over_old": _ratio(
-            results["learner"]["robot_steps_per_s"], results["learner_old_physics"]["robot_steps_per_s"]
+            results["learner"]["robot_steps_per_s"], results["learner_old"]["robot_steps_per_s"]
+        ),
+        "thread_split_speedup": _ratio(
+            results["learner_default"]["robot_steps_per_s"], results["learner_old"]["robot_steps_per_s"]
         ),
         "memory_per_robot_mb": memory,
-        "memory_per_robot_mb_cpu_preset": results["learner"]["memory_per_robot_mb"],
+        "memory_per_robot_mb_cpu_preset": results["learner_default"]["memory_per_robot_mb"],
     }
     ratios = results["ratios"]
     results["targets"] = {
@@ -479,11 +493,11 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         (f"(c) vector env, {workers} workers, {robots} robots", f"vector_{workers}", robots),
         ("(c) same, pipes instead of shared memory", f"vector_{workers}_pipe", robots),
     ]
-    old, new = results["learner_old_physics"], results["learner"]
+    old, default, new = results["learner_old"], results["learner_default"], results["learner"]
     lines = [
         f"repro bench: {m['cpu']}, {m['cores']} cores, load average {m['load_average_at_start'][0]:.2f} at start",
-        f"control steps/s (60 Hz control; physics: this build {new['physics']}, (a) 240 Hz x 4); vector rows are all "
-        "robots together",
+        f"control steps/s (60 Hz control; physics: this build {default['physics']}, (a) 240 Hz x 4); vector rows are "
+        "all robots together",
         f"{'case':50s} {'contact (zero action)':>22s} {'random actions':>15s}",
     ]
     for label, key, _ in rows:
@@ -501,16 +515,20 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         "worker CPU utilization (contact): "
         + ", ".join(f"{k} {results[k]['worker_cpu_utilization']['contact']:.0%}" for k in ("vector_1", many)),
         f"shared memory / pipes: {r['shm_over_pipe_random']:.3f}x",
-        f"peak memory per robot: {r['memory_per_robot_mb_cpu_preset']:.1f} MB at the {new['preset']} preset's "
-        f"{max(new['robots_per_worker'])} robots per worker (target <= {TARGET_MEMORY_PER_ROBOT:.0f} MB); "
+        f"peak memory per robot: {r['memory_per_robot_mb_cpu_preset']:.1f} MB at the {default['preset']} preset's "
+        f"{max(default['robots_per_worker'])} robots per worker (target <= {TARGET_MEMORY_PER_ROBOT:.0f} MB); "
         f"{r['memory_per_robot_mb']:.1f} MB in the vector rows" + _memory_model(results),
-        f"training ({new['preset']} preset, {new['robots']} robots flailing ({new['experiment']}), {new['workers']} "
-        f"workers, PPO included): {new['robot_steps_per_s']:.0f} robot-steps/s = {r['train_over_naive']:.2f}x (a) "
-        f"contact (target >= {TARGET_TRAIN_OVER_NAIVE}); learner share {r['learner_share']:.1%} "
-        f"(target <= {TARGET_LEARNER_SHARE:.0%})",
-        f"training, new physics ({new['physics']}) over old ({old['physics']}): {new['robot_steps_per_s']:.0f} / "
-        f"{old['robot_steps_per_s']:.0f} robot-steps/s = {r['train_new_over_old']:.2f}x (target >= "
-        f"{TARGET_TRAIN_NEW_OVER_OLD})",
+        f"training ({default['preset']} preset, {default['robots']} robots flailing ({default['experiment']}), "
+        f"{default['workers']} workers, PPO included): {default['robot_steps_per_s']:.0f} robot-steps/s = "
+        f"{r['train_over_naive']:.2f}x (a) contact (target >= {TARGET_TRAIN_OVER_NAIVE}); learner share "
+        f"{r['learner_share']:.1%} (target <= {TARGET_LEARNER_SHARE:.0%})",
+        f"training, before issue 37 ({old['physics']}, torch's threads throughout) {old['robot_steps_per_s']:.0f}, "
+        f"as repro run trains now ({default['physics']}, one learner thread in rollouts) "
+        f"{default['robot_steps_per_s']:.0f} = {r['thread_split_speedup']:.2f}x, with the candidate physics "
+        f"({new['physics']}) {new['robot_steps_per_s']:.0f} robot-steps/s = {r['train_new_over_old']:.2f}x "
+        f"(target >= {TARGET_TRAIN_NEW_OVER_OLD}); update {old['update_s']:.2f} / {default['update_s']:.2f} / "
+        f"{new['update_s']:.2f} s, rollouts {old['env_step_s']:.2f} / {default['env_step_s']:.2f} / "
+        f"{new['env_step_s']:.2f} s",
         "(b) step time, ms: " + _parts(results["single"]["breakdown_ms"]),
         f"one worker's batch of {results['batch']['robots']} flailing robots: {results['batch']['rate']:.0f} "
         "robot-steps/s; ms per robot-step: " + _parts(results["batch"]["breakdown_ms"]),

@@ -29,7 +29,7 @@ def test_json_has_every_rate_and_ratio(quick_run):
     assert ratios["vector_2_over_1_contact"] == pytest.approx(rate("vector_2", "contact") / rate("vector_1", "contact"))
     assert ratios["shm_over_pipe_random"] == pytest.approx(rate("vector_2", "random") / rate("vector_2_pipe", "random"))
     assert 0 < ratios["learner_share"] < 1
-    train = quick_run["learner"]["robot_steps_per_s"]
+    train = quick_run["learner_default"]["robot_steps_per_s"]
     assert ratios["train_over_naive"] == pytest.approx(train / rate("naive", "contact"))
     assert set(quick_run["targets"]) == {
         "single_over_naive_contact", "vector_2_over_1_contact", "memory_per_robot_mb_cpu_preset", "train_over_naive",
@@ -38,23 +38,29 @@ def test_json_has_every_rate_and_ratio(quick_run):
     assert all(isinstance(t["met"], bool) for t in quick_run["targets"].values())
 
 
-def test_training_is_timed_under_the_old_and_the_new_physics(quick_run):
-    """Two training runs of one bench: the default physics (240 Hz x 4) and the candidate v2; `train_new_over_old` is
-    the quotient of their robot-steps/s, and the candidate's run gives the memory per robot at its robots per
-    worker."""
+def test_training_is_timed_before_and_after_issue_37(quick_run):
+    """Three training runs of one bench: as before issue 37 (240 Hz x 4, torch's threads throughout), as `repro run`
+    trains now (one learner thread in rollouts) and with the candidate physics v2 too; `train_new_over_old` is the
+    last over the first, `thread_split_speedup` the second over the first, and the default's run gives the memory
+    per robot at its robots per worker."""
     from repro.envs.physics import PHYSICS
 
-    old, new, ratios = quick_run["learner_old_physics"], quick_run["learner"], quick_run["ratios"]
+    old, default, new = quick_run["learner_old"], quick_run["learner_default"], quick_run["learner"]
+    ratios = quick_run["ratios"]
     assert (old["physics_dt"], old["substeps"], old["physics"]) == (1 / 240, 4, "240 Hz x 4")
+    assert (default["physics_dt"], default["substeps"]) == (1 / 240, 4)
+    assert [row["learner_threads_split"] for row in (old, default, new)] == [False, True, True]
     candidate = PHYSICS["v2"]
     assert (new["physics_dt"], new["substeps"]) == (candidate.physics_dt, candidate.substeps)
-    for row in (old, new):
+    for row in (old, default, new):
         assert math.isfinite(row["robot_steps_per_s"]) and row["robot_steps_per_s"] > 0
         assert row["robots_per_worker"] == [2, 2] and len(row["worker_peak_rss_mb"]) == 2
     for key in ("train_new_over_old", "memory_per_robot_mb_cpu_preset", "vector_2_over_1_contact"):
         assert math.isfinite(ratios[key]) and ratios[key] > 0
     assert ratios["train_new_over_old"] == pytest.approx(new["robot_steps_per_s"] / old["robot_steps_per_s"])
-    assert ratios["memory_per_robot_mb_cpu_preset"] == pytest.approx(sum(new["worker_peak_rss_mb"]) / new["robots"])
+    assert ratios["thread_split_speedup"] == pytest.approx(default["robot_steps_per_s"] / old["robot_steps_per_s"])
+    assert ratios["memory_per_robot_mb_cpu_preset"] == pytest.approx(
+        sum(default["worker_peak_rss_mb"]) / default["robots"])  # fmt: skip
 
 
 def test_the_physics_swap_keeps_the_plans_robot_and_settling():

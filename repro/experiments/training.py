@@ -191,7 +191,39 @@ def restore(algo, checkpoint: Path) -> None:
     algo.set_full_state_weights(checkpoints.load(checkpoint, algo.ppo_device), set_epoch=True)
 
 
-class TrainingObserver(AlgoObserver):
+class LearnerThreads(AlgoObserver):
+    """Torch threads in the learner's process: one while the workers step the robots, all of them for the update.
+
+    During a rollout the parent's forward passes are small and its OpenMP threads would take cores from the workers
+    (measured 1.2x faster rollouts with one); during the update the workers wait. Results do not change: the paper
+    network's forward and gradients are bit-equal at 1 and 2 threads, and the golden CSVs match either way.
+    `split=False` keeps torch's own thread count throughout (the bench's "before" row).
+    """
+
+    def __init__(self, split: bool = True):
+        super().__init__()
+        self.split = split
+        self.update_threads = torch.get_num_threads()
+
+    def after_init(self, algo):
+        self.rollout_threads()
+
+    def after_steps(self):  # the rollout is done and its dataset prepared: the update follows
+        if self.split:
+            torch.set_num_threads(self.update_threads)
+
+    def after_print_stats(self, frame, epoch_num, total_time):  # the epoch is done: the next rollout follows
+        self.rollout_threads()
+
+    def rollout_threads(self) -> None:
+        if self.split:
+            torch.set_num_threads(1)
+
+    def restore_threads(self) -> None:
+        torch.set_num_threads(self.update_threads)
+
+
+class TrainingObserver(LearnerThreads):
     """Feeds rl_games' per-step infos to the recorder; checkpoints and reseeds at every episode boundary.
 
     A resumed run's checkpoint is restored here (`restore`), not by rl_games' runner, whose `torch.load` has no
@@ -210,6 +242,7 @@ class TrainingObserver(AlgoObserver):
         self.diagnostics = DiagnosticsRecorder.for_plan(plan, start_episode)
 
     def after_init(self, algo):
+        super().after_init(algo)
         self.algo = algo
         self.diagnostics.attach(algo)
         if not self.plan.experiment.updates:
@@ -233,6 +266,7 @@ class TrainingObserver(AlgoObserver):
             self.ended_in_epoch = ended
 
     def after_print_stats(self, frame, epoch_num, total_time):
+        super().after_print_stats(frame, epoch_num, total_time)
         self.diagnostics.epoch_done(self.algo, epoch_num)
         writer = getattr(self.algo, "writer", None)
         if writer is not None:
@@ -413,6 +447,7 @@ def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, prog
         writer.update_run(status="failed")
         raise
     finally:
+        observer.restore_threads()
         recorder.close()
         close_summaries(observer.algo)
         _close_env(observer.algo)

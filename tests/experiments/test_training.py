@@ -378,3 +378,27 @@ def test_fork_refuses_a_finished_run_and_its_own_folder(results, tmp_path):
     with pytest.raises(ReproError, match="its own run folder"):
         train(same, progress=False, fork_from=same.path)
     assert not (other.path / "run.json").exists() and not other.checkpoint_dir.exists()
+
+
+def test_the_learner_has_one_torch_thread_in_rollouts_and_all_of_them_in_updates(tmp_path, monkeypatch):
+    """`LearnerThreads`: the parent's forward passes during a rollout run on one thread (its others would take cores
+    from the workers); the optimizer steps on torch's own count; the count is restored after the run."""
+    from repro.experiments import training
+
+    threads = torch.get_num_threads()
+    seen = {"rollout": set(), "update": set()}
+    record_infos, optimizer_step = training.TrainingObserver.process_infos, torch.optim.Adam.step
+
+    def process_infos(self, infos, done_indices):
+        seen["rollout"].add(torch.get_num_threads())
+        return record_infos(self, infos, done_indices)
+
+    def step(self, *args, **kwargs):
+        seen["update"].add(torch.get_num_threads())
+        return optimizer_step(self, *args, **kwargs)
+
+    monkeypatch.setattr(training.TrainingObserver, "process_infos", process_infos)
+    monkeypatch.setattr(torch.optim.Adam, "step", step)
+    train(smoke("full", tmp_path, preset=SMOKE.with_overrides(episodes=1)), progress=False)
+    assert seen == {"rollout": {1}, "update": {threads}}
+    assert torch.get_num_threads() == threads
