@@ -56,8 +56,9 @@ def test_start_is_supine(env, seed):
 
 
 def test_zero_action_episode_is_still():
-    """Zero action for a whole episode: no blow-up and, once settled, the base drifts less than 1 cm."""
-    e = make(stagnation_steps=None)
+    """Zero action for a whole episode (half the paper's length: the clamp ramps from limp to full strength over
+    it all the same): no blow-up and, once settled, the base drifts less than 1 cm."""
+    e = make(stagnation_steps=None, episode_steps=1500)
     e.reset(seed=3)
     start = e.state.base_position[0].copy()
     zero = np.zeros(32, np.float32)
@@ -86,8 +87,9 @@ def test_zero_action_ends_by_stagnation_after_the_ramp_has_begun():
 
 
 def test_random_episode_respects_motor_speeds_and_limits():
-    """Random actions for a whole episode: no blow-up; joint speeds bounded by the motor model; limits hold."""
-    e = make(stagnation_steps=None)
+    """Random actions for a whole episode (a third of the paper's length, the clamp ramping to full torque over it):
+    no blow-up; joint speeds bounded by the motor model; limits hold."""
+    e = make(stagnation_steps=None, episode_steps=1000)
     e.reset(seed=0)
     rng = np.random.default_rng(0)
     ratios, excess = [], 0.0

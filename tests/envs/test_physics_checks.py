@@ -8,11 +8,11 @@ from repro.envs.simulation import SimulationConfig
 DEFAULT = SimulationConfig()
 
 
-@pytest.mark.parametrize("seed", [0, 3])
-def test_a_resting_robot_does_not_creep(seed):
+def test_a_resting_robot_does_not_creep():
     """Once at rest, 50 s of zero action at full actuator strength move the robot less than 1 cm (no creep). Not
-    every pose passes: the README's table reports the worst of ten (1.10 cm)."""
-    assert checks.resting_drift(DEFAULT, seconds=50.0, seed=seed) < checks.MAX_DRIFT
+    every pose passes: docs/physics.md's table reports the worst of ten (1.10 cm); one pose here, as each costs a
+    minute of the suite (`python -m repro.envs.physics_checks` runs all ten)."""
+    assert checks.resting_drift(DEFAULT, seconds=50.0, seed=0) < checks.MAX_DRIFT
 
 
 def test_random_full_torques_stay_stable_fast_and_inside_the_limits():

@@ -95,12 +95,13 @@ def test_second_process_on_a_live_run_is_refused(reference):
 
 @pytest.mark.parametrize(
     "stop, to_group, resume",
-    [(signal.SIGTERM, False, True), (signal.SIGINT, False, True), (signal.SIGINT, True, False)],
+    [(signal.SIGTERM, False, True), (signal.SIGINT, False, False), (signal.SIGINT, True, False)],
     ids=["SIGTERM-parent", "SIGINT-parent", "SIGINT-group"],
 )
 def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, reference, stop, to_group, resume):
     """SIGTERM/SIGINT, to the parent or its whole group, stop a run within seconds: status interrupted, the
-    workers gone without a traceback, the lock released, exit 128 + signal; --resume then gives the same rows."""
+    workers gone without a traceback, the lock released, exit 128 + signal; --resume then gives the same rows (after
+    SIGTERM: the resume does not depend on the signal that stopped the run)."""
     process = smoke(tmp_path, start_new_session=True)
     # The resumed cases stop after the first checkpoint; the other mid-way through the first episode.
     wait_for(tmp_path / RUN / ("checkpoints/episode0001.pth" if resume else "epochs.csv"), process)
@@ -212,19 +213,24 @@ def test_a_run_recorded_before_an_option_existed_matches_only_the_options_old_va
 
 
 def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code():
-    """The first campaign's committed runs stay reusable: apart from the code version, each run.json's fingerprint
-    is what its experiment, the cpu preset (physics v1) and its seed give today; at physics v2 they differ (a run
+    """The committed cpu runs stay reusable: apart from the code version, each run.json's fingerprint is what its
+    experiment (its own reward graph or skill rewards' version, if any), the cpu preset (physics v1) and its seed give
+    today; at physics v2 they differ (a run
     never mixes two physics)."""
     from repro.cli import with_reward_graph
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
+    from repro.experiments.registry import with_rewards
     from repro.experiments.training import run_fingerprint
 
     paths = sorted((REPO / "results").glob("*/cpu-seed*/run.json"))
     assert paths, "no committed cpu runs"
     for path in paths:
         meta, name = json.loads(path.read_text()), path.parts[-3]
-        if name in EXPERIMENTS:
+        base, _, rewards = name.partition("-rewards_")
+        if rewards:  # a run of `repro run BASE --rewards VERSION`
+            experiment = with_rewards(EXPERIMENTS[base], rewards)
+        elif name in EXPERIMENTS:
             experiment = EXPERIMENTS[name]
         else:  # a run of `repro run BASE --reward-graph reward_graphs/GRAPH.json`, named BASE-GRAPH
             base = max((n for n in EXPERIMENTS if name.startswith(f"{n}-")), key=len)
