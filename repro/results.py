@@ -637,9 +637,9 @@ def _read_table(
     if not text.strip():
         return empty_frame(columns)
     try:
-        raw = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, na_filter=False)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
-        raise ResultsError(f"{path}: malformed CSV: {str(error).strip()}") from error
+        raw, typed = _typed_csv(text), True
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError):  # read as text: `_coerce` names the value
+        raw, typed = _text_csv(text, path), False
     absent = [c for c in optional if c not in raw.columns]
     if absent and len(absent) < len(optional):
         raise ResultsError(f"{path}: missing column(s) {absent}; the columns are {list(columns)}")
@@ -647,13 +647,39 @@ def _read_table(
     if missing:
         raise ResultsError(f"{path}: missing column(s) {missing}; the columns are {list(columns)}")
     present = tuple(c for c in columns if c not in absent)
-    frame = _coerce(raw[list(present)], present, path, first_line=2)
+    try:
+        frame = _coerce(raw[list(present)], present, path, first_line=2)
+    except ResultsError:
+        if not typed:
+            raise
+        frame = _coerce(_text_csv(text, path)[list(present)], present, path, first_line=2)  # the value as written
     if "passed" in present and "first_pass_step" in present:
         _check_passes(frame, path, first_line=2)
     for column in absent:  # a legacy file: the value is unknown, not zero or "never"
         frame[column] = pd.Series(pd.NA, index=frame.index, dtype="Int64") if column in _NULLABLE_INT_COLUMNS \
             else np.nan  # fmt: skip
     return frame.loc[:, list(columns)]
+
+
+def _text_csv(text: str, path: Path) -> pd.DataFrame:
+    try:
+        return pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, na_filter=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
+        raise ResultsError(f"{path}: malformed CSV: {str(error).strip()}") from error
+
+
+def _typed_csv(text: str) -> pd.DataFrame:
+    """A schema CSV parsed by pandas' C reader straight into its columns' types: integer columns as int64, other
+    number columns as float64 (blank as NaN only where a column may be empty), the rest as text. Raises ValueError
+    where a value does not parse (a blank elsewhere, a word in a number column); the file is then read as text
+    (`_text_csv`) and `_coerce` names the value. Several times faster than converting text column by column."""
+    header = pd.read_csv(io.StringIO(text), nrows=0).columns
+    numbers = [c for c in header if c in _FLOAT_COLUMNS or c in _BOUNDED_COLUMNS or c in _NULLABLE_INT_COLUMNS]
+    dtypes = {c: str for c in header} | {c: np.float64 for c in numbers} | {c: np.int64 for c in header
+                                                                           if c in _INT_COLUMNS}  # fmt: skip
+    blank_is_nan = [c for c in numbers if c in _NULLABLE_INT_COLUMNS or _BOUNDED_COLUMNS.get(c, (0, 0, False))[2]]
+    return pd.read_csv(io.StringIO(text), dtype=dtypes, keep_default_na=False,
+                       na_values={c: [""] for c in blank_is_nan}, float_precision="round_trip")  # fmt: skip
 
 
 def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_line: int | None) -> pd.DataFrame:
@@ -668,52 +694,60 @@ def _coerce(frame: pd.DataFrame, columns: tuple[str, ...], path: Path, first_lin
         return ResultsError(f"{path}: {where}: column {column!r} {problem}, got {frame[column].iloc[row]!r}")
 
     def empty(values: pd.Series) -> pd.Series:
-        blank = values.map(lambda v: isinstance(v, str) and v.strip() == "").astype(bool)
-        return values.isna().astype(bool) | blank
+        if values.dtype.kind in "iuf":
+            return values.isna()
+        text = values.map(lambda v: v if isinstance(v, str) else "x")  # only text can be blank
+        return values.isna().astype(bool) | text.str.strip().eq("")
 
-    out = pd.DataFrame(index=frame.index)
+    def numbers(values: pd.Series, blank: pd.Series | None = None) -> pd.Series:
+        """The column as numbers (NaN where blank or not a number); a typed read's column as it is."""
+        if values.dtype.kind in "iuf":
+            return values
+        return pd.to_numeric(values if blank is None else values.where(~blank, None), errors="coerce")
+
+    def check(column: str, bad: np.ndarray, problem: str) -> None:
+        if bad.any():
+            raise fail(column, int(np.flatnonzero(bad)[0]), problem)
+
+    def as_float(series: pd.Series) -> np.ndarray:
+        return series.to_numpy(np.float64, na_value=np.nan)
+
+    out = {}
     for column in columns:
         values = frame[column]
         if column in _INT_COLUMNS:
-            numbers = pd.to_numeric(values, errors="coerce")
-            bad = numbers.isna() | (numbers < 0) | (numbers != np.floor(numbers.fillna(0)))
-            if bad.any():
-                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), "must be a non-negative integer")
-            out[column] = numbers.astype(np.int64)
+            ints = numbers(values)
+            x = as_float(ints)
+            check(column, np.isnan(x) | (x < 0) | (x != np.floor(x)), "must be a non-negative integer")
+            out[column] = ints.astype(np.int64)
         elif column in _NULLABLE_INT_COLUMNS:
             blank = empty(values)
-            numbers = pd.to_numeric(values.where(~blank, None), errors="coerce")
-            bad = ~blank & (numbers.isna() | (numbers < 0) | (numbers != np.floor(numbers.fillna(0))))
-            if bad.any():
-                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), "must be a non-negative integer or empty")
-            out[column] = numbers.astype("Int64")
+            ints = numbers(values, blank)
+            x = as_float(ints)
+            bad = ~blank.to_numpy(bool) & (np.isnan(x) | (x < 0) | (x != np.floor(x)))
+            check(column, bad, "must be a non-negative integer or empty")
+            out[column] = ints.astype("Int64")
         elif column in _FLOAT_COLUMNS:
-            numbers = pd.to_numeric(values, errors="coerce").astype(np.float64)
-            bad = ~np.isfinite(numbers) | (numbers < REWARD_MIN - REWARD_SLACK) | (numbers > REWARD_MAX + REWARD_SLACK)
-            if bad.any():
-                raise fail(
-                    column, int(np.flatnonzero(bad.to_numpy())[0]), f"must be a number in [{REWARD_MIN}, {REWARD_MAX}]"
-                )
-            out[column] = numbers
+            x = as_float(numbers(values))
+            bad = ~np.isfinite(x) | (x < REWARD_MIN - REWARD_SLACK) | (x > REWARD_MAX + REWARD_SLACK)
+            check(column, bad, f"must be a number in [{REWARD_MIN}, {REWARD_MAX}]")
+            out[column] = x
         elif column in _BOUNDED_COLUMNS:
             low, high, nullable = _BOUNDED_COLUMNS[column]
             blank = empty(values)
-            numbers = pd.to_numeric(values.where(~blank, None), errors="coerce").astype(np.float64)
-            bad = ~np.isfinite(numbers) | (numbers < low - REWARD_SLACK) | (numbers > high + REWARD_SLACK)
+            x = as_float(numbers(values, blank))
+            bad = ~np.isfinite(x) | (x < low - REWARD_SLACK) | (x > high + REWARD_SLACK)
             if nullable:
-                bad &= ~blank
-            if bad.any():
-                allowed = f"a finite number in [{low}, {high}]" + (" or empty" if nullable else "")
-                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), f"must be {allowed}")
-            out[column] = numbers
+                bad &= ~blank.to_numpy(bool)
+            check(column, bad, f"must be a finite number in [{low}, {high}]" + (" or empty" if nullable else ""))
+            out[column] = x
         elif column in _BOOL_COLUMNS:
-            text = values.map(lambda v: str(v).strip().lower())
-            bad = ~text.isin(_TRUE + _FALSE)
-            if bad.any():
-                raise fail(column, int(np.flatnonzero(bad.to_numpy())[0]), "must be True or False")
-            out[column] = text.isin(_TRUE).astype(bool)
+            text = values.astype(str).str.strip().str.lower()
+            check(column, ~text.isin(_TRUE + _FALSE).to_numpy(bool), "must be True or False")
+            out[column] = text.isin(_TRUE).to_numpy(bool)
         else:
             out[column] = values.astype(str)
+    out = pd.DataFrame(out, index=frame.index)
     for column in out.columns.intersection(list(_CHOICES)):
         bad = ~out[column].isin(_CHOICES[column])
         if bad.any():
