@@ -298,11 +298,25 @@ def killed_after_first_checkpoint(results, *extra, folder="smoke-episodes3-seed0
     return run
 
 
-def test_killed_run_resumes_with_exactly_the_uninterrupted_rows(tmp_path):
-    """A smoke run SIGKILLed mid-way and resumed ends with exactly the rows of an uninterrupted run."""
+@pytest.fixture(scope="module")
+def killed_results(tmp_path_factory):
+    """Results holding a 3-episode smoke run SIGKILLed once its first checkpoint is in place (tests change copies)."""
+    results = tmp_path_factory.mktemp("killed")
+    killed_after_first_checkpoint(results)
+    return results
+
+
+def copy_of_killed_run(killed_results, results) -> Path:
+    shutil.copytree(killed_results, results, dirs_exist_ok=True)
+    return results / "full" / "smoke-episodes3-seed0"
+
+
+def test_killed_run_resumes_with_exactly_the_uninterrupted_rows(tmp_path, killed_results):
+    """A smoke run SIGKILLed mid-way and resumed (in another folder: a run folder moves) ends with exactly the rows
+    of an uninterrupted run."""
     reference, killed = tmp_path / "reference", tmp_path / "killed"
     assert cli(reference).wait(timeout=300) == 0
-    run = killed_after_first_checkpoint(killed)
+    run = copy_of_killed_run(killed_results, killed)
     assert (run / "checkpoints" / "episode0001.pth").exists() and not (run / "checkpoints/episode0003.pth").exists()
     resumed = cli(killed, "--resume")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
@@ -328,11 +342,11 @@ def test_a_run_resumed_where_episodes_end_mid_epoch_still_plays_every_episode(tm
     assert epochs.groupby("episode").size().tolist() == [3, 3, 3]  # 16 + 16 + 8 steps each
 
 
-def test_fork_continues_a_killed_run_from_its_checkpoint_with_its_own_settings(tmp_path):
+def test_fork_continues_a_killed_run_from_its_checkpoint_with_its_own_settings(tmp_path, killed_results):
     """--fork-from starts a run with another setting from an unfinished run's newest checkpoint: the parent's earlier
     rows become the fork's own, training goes on under the new setting, run.json names the parent, and the parent
     is left as it was (still resumable)."""
-    parent = killed_after_first_checkpoint(tmp_path)
+    parent = copy_of_killed_run(killed_results, tmp_path)
     parent_files = {f.name: f.read_bytes() for f in parent.glob("*.csv")}
 
     forked = cli(tmp_path, "--set", "ppo.kl_threshold=0.016", "--fork-from", str(parent))
