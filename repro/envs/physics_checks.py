@@ -296,14 +296,19 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=50, help="random-torque episodes of 600 steps")
     parser.add_argument("--seeds", type=int, default=16, help="start poses per scripted motion")
     parser.add_argument("--json", help="write the reports here")
-    parser.add_argument(
-        "--robot", choices=list(ROBOTS), default=DEFAULT_ROBOT, help="robot model (not V2_7: default setting only)"
-    )
+    parser.add_argument("--robot", choices=list(ROBOTS), default=DEFAULT_ROBOT, help="robot model")
+    parser.add_argument("--physics", choices=list(PHYSICS), action="append",
+                        help="check this named setting (repeatable; default: every candidate on V2_7, the default "
+                             "setting on another robot)")  # fmt: skip
     args = parser.parse_args(argv)
     reports = {}
-    candidates = CANDIDATES
-    if args.robot != DEFAULT_ROBOT:
+    if args.physics:
+        candidates = {f"{args.robot}, {name}": dataclasses.replace(PHYSICS[name], robot=args.robot)
+                      for name in args.physics}  # fmt: skip
+    elif args.robot != DEFAULT_ROBOT:
         candidates = {f"{args.robot}, default setting": SimulationConfig(robot=args.robot)}
+    else:
+        candidates = CANDIDATES
     for label, simulation in candidates.items():
         reports[label] = report(simulation, args.episodes, args.seeds)
         print(label, json.dumps(reports[label]), flush=True)
