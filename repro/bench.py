@@ -15,9 +15,9 @@ ground under zero action (contact-heavy, the hard case) and under uniform random
 
 Also: shared memory against pipes for the vector env, where the single robot's step time goes, and a short training
 at the `cpu` preset (its robots flailing, PPO included, through rl_games as `repro run` drives it) run three times in
-the same bench: as before issue 37 (`OLD_PHYSICS`, 240 Hz x 4 substeps, torch's threads throughout), as `repro run`
-trains now (the same physics, one torch thread in the learner during rollouts: `LearnerThreads`), and under the
-candidate physics (`NEW_PHYSICS`, v2) as well; `train_new_over_old` is the last over the first,
+the same bench: as the first campaign trained (`OLD_PHYSICS`, 240 Hz x 4 substeps, torch's threads throughout), as
+`repro run` trains now (the same physics, one torch thread in the learner during rollouts: `LearnerThreads`), and
+under the candidate physics (`NEW_PHYSICS`, v2) as well; `train_new_over_old` is the last over the first,
 `thread_split_speedup` the second over the first. The training runs give the learner's
 share of wall time and the workers' peak memory per robot at the preset's robots per worker (peak RSS / robots).
 """
@@ -57,8 +57,7 @@ TARGET_WORKER_SCALING = 1.8  # (c) 2 workers / (c) 1 worker
 TARGET_MEMORY_PER_ROBOT = 40.0  # MB
 TARGET_TRAIN_OVER_NAIVE = 1.2  # robot-steps/s of cpu-preset training (PPO included) / (a) contact
 TARGET_LEARNER_SHARE = 0.2  # of training wall time
-TARGET_TRAIN_NEW_OVER_OLD = 1.6  # cpu-preset training robot-steps/s, default physics over the old (issue 37)
-# The physics of every run before issue 37: 240 Hz, 4 substeps per 60 Hz control step, the rest as the default.
+TARGET_TRAIN_NEW_OVER_OLD = 1.6  # cpu-preset training robot-steps/s, the candidate over the first campaign's
 OLD_PHYSICS = PHYSICS["v1"]  # the default, 240 Hz x 4
 NEW_PHYSICS = PHYSICS["v2"]  # the candidate under test
 BATCH_ROBOTS = 16  # robots of the in-process batch row (a cpu-preset worker's share)
@@ -522,7 +521,8 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         f"{default['workers']} workers, PPO included): {default['robot_steps_per_s']:.0f} robot-steps/s = "
         f"{r['train_over_naive']:.2f}x (a) contact (target >= {TARGET_TRAIN_OVER_NAIVE}); learner share "
         f"{r['learner_share']:.1%} (target <= {TARGET_LEARNER_SHARE:.0%})",
-        f"training, before issue 37 ({old['physics']}, torch's threads throughout) {old['robot_steps_per_s']:.0f}, "
+        f"training, as the first campaign ({old['physics']}, torch's threads throughout) "
+        f"{old['robot_steps_per_s']:.0f}, "
         f"as repro run trains now ({default['physics']}, one learner thread in rollouts) "
         f"{default['robot_steps_per_s']:.0f} = {r['thread_split_speedup']:.2f}x, with the candidate physics "
         f"({new['physics']}) {new['robot_steps_per_s']:.0f} robot-steps/s = {r['train_new_over_old']:.2f}x "
