@@ -40,9 +40,9 @@ def test_json_has_every_rate_and_ratio(quick_run):
 
 def test_training_is_timed_as_the_first_campaign_as_now_and_on_the_candidate_physics(quick_run):
     """Three training runs of one bench: as the first campaign trained (240 Hz x 4, torch's threads throughout), as
-    `repro run` trains now (one learner thread in rollouts) and with the candidate physics v2 too; `train_new_over_old` is the
-    last over the first, `thread_split_speedup` the second over the first, and the default's run gives the memory
-    per robot at its robots per worker."""
+    `repro run` trains now (one learner thread in rollouts) and with the candidate physics v2 too;
+    `train_new_over_old` is the last over the first, `thread_split_speedup` the second over the first, and the
+    default's run gives the memory per robot at its robots per worker."""
     from repro.envs.physics import PHYSICS
 
     old, default, new = quick_run["learner_old"], quick_run["learner_default"], quick_run["learner"]
