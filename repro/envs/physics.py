@@ -39,7 +39,7 @@ class SimulationConfig:
 PHYSICS: dict[str, SimulationConfig] = {
     # the default, the first campaign's: 240 Hz x 4, a limit guard within the motor's torque
     "v1": SimulationConfig(),
-    # a candidate, not adopted: 3/4 of v1's physics steps, the guard an end-stop 0.03 rad inside the limits; it fails
-    # the scripted roll-over on V2_7 (docs/physics.md)
-    "v2": SimulationConfig(physics_dt=1.0 / 180.0, substeps=3, limit_margin=0.03, end_stop=True),
+    # 3/4 of v1's physics steps, the guard an end-stop 0.01 rad inside the limits: it passes the checks v1 passes, on
+    # both models (docs/physics.md); at 0.03 rad it lost V2_7's scripted roll-over, at the limits V3 overshot them
+    "v2": SimulationConfig(physics_dt=1.0 / 180.0, substeps=3, limit_margin=0.01, end_stop=True),
 }

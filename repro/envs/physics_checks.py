@@ -239,7 +239,7 @@ def success_rate(simulation: SimulationConfig, name: str, seeds) -> float:
 
 BEFORE = dataclasses.replace(PHYSICS["v1"], solver_iterations=50, urdf_joint_damping=True, friction_anchor=False)
 FIRST_CAMPAIGN = PHYSICS["v1"]  # the default: the guard within the motor's torque, no margin
-END_STOP = PHYSICS["v2"]  # the guard an end-stop 0.03 rad inside the limits
+END_STOP = dataclasses.replace(PHYSICS["v2"], limit_margin=0.03)  # the guard an end-stop 0.03 rad inside the limits
 CANDIDATES = {
     "before: 240 Hz x 4, 50 iterations, URDF damping": BEFORE,
     "default (v1): 240 Hz x 4, 20 iterations, no URDF damping, anchors": FIRST_CAMPAIGN,
@@ -249,7 +249,9 @@ CANDIDATES = {
     ),
     "120 Hz x 2, no URDF damping, anchors": dataclasses.replace(FIRST_CAMPAIGN, physics_dt=1 / 120, substeps=2),
     "120 Hz x 2, end-stop 0.03 rad inside the limits": dataclasses.replace(END_STOP, physics_dt=1 / 120, substeps=2),
-    "v2: 180 Hz x 3, end-stop 0.03 rad inside the limits": END_STOP,
+    "180 Hz x 3, end-stop 0.03 rad inside the limits": END_STOP,
+    "180 Hz x 3, end-stop at the limits": dataclasses.replace(PHYSICS["v2"], limit_margin=0.0),
+    "v2: 180 Hz x 3, end-stop 0.01 rad inside the limits": PHYSICS["v2"],
 }
 
 
