@@ -17,7 +17,7 @@ def test_a_resting_robot_does_not_creep():
 
 def test_random_full_torques_stay_stable_fast_and_inside_the_limits():
     """Random full torques: no blow-up, joint speeds near the motors' no-load speeds, limits crossed by < 0.05 rad."""
-    report = checks.random_torques(DEFAULT, episodes=3, steps=600, seed=7)
+    report = checks.random_torques(DEFAULT, episodes=1, steps=600, seed=7)  # test_env.py plays a longer one
     assert report.blowups == 0
     assert report.speed_p999 <= checks.MAX_SPEED_P999
     assert report.overshoot_max <= checks.MAX_OVERSHOOT

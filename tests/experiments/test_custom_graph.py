@@ -48,7 +48,8 @@ def test_cli_trains_a_custom_graph_and_refuses_a_bad_one(tmp_path):
     """`repro run full --reward-graph FILE` trains at smoke into its own experiment folder; a bad file exits 1."""
     good = write(tmp_path, {"name": "squat_first", "roots": ["roll_over"],
                             "edges": [["roll_over", "crouch"], ["crouch", "stand"], ["stand", "walk"]]})  # fmt: skip
-    base = [sys.executable, "-m", "repro.cli", "run", "full", "--preset", "smoke", "--quiet", "--results"]
+    base = [sys.executable, "-m", "repro.cli", "run", "full", "--preset", "smoke", "--episodes", "1", "--quiet",
+            "--results"]  # fmt: skip
     done = subprocess.run([*base, str(tmp_path / "results"), "--reward-graph", str(good)],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr
