@@ -420,8 +420,8 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         (f"vector_{workers}", lambda: measure_vector(workers, robots, seconds)),
         (f"vector_{workers}_pipe", lambda: measure_vector(workers, robots, seconds, "pipe", cases=("random",))),
         ("learner_old", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS, False)),
-        ("learner_default", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS)),
-        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs, NEW_PHYSICS)),
+        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS)),
+        ("learner_candidate", lambda: measure_learner(workers, learner_robots, learner_epochs, NEW_PHYSICS)),
     ]
     for name, measure in steps:
         log(f"  measuring {name} ...", flush=True)
@@ -445,16 +445,16 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         f"vector_{workers}_over_1_contact": _ratio(rate(many, "contact"), rate("vector_1", "contact")),
         f"vector_{workers}_over_1_random": _ratio(rate(many, "random"), rate("vector_1", "random")),
         "shm_over_pipe_random": _ratio(rate(many, "random"), rate(f"{many}_pipe", "random")),
-        "learner_share": results["learner_default"]["learner_share"],
-        "train_over_naive": _ratio(results["learner_default"]["robot_steps_per_s"], rate("naive", "contact")),
+        "learner_share": results["learner"]["learner_share"],
+        "train_over_naive": _ratio(results["learner"]["robot_steps_per_s"], rate("naive", "contact")),
         "train_new_over_old": _ratio(
-            results["learner"]["robot_steps_per_s"], results["learner_old"]["robot_steps_per_s"]
+            results["learner_candidate"]["robot_steps_per_s"], results["learner_old"]["robot_steps_per_s"]
         ),
         "thread_split_speedup": _ratio(
-            results["learner_default"]["robot_steps_per_s"], results["learner_old"]["robot_steps_per_s"]
+            results["learner"]["robot_steps_per_s"], results["learner_old"]["robot_steps_per_s"]
         ),
         "memory_per_robot_mb": memory,
-        "memory_per_robot_mb_cpu_preset": results["learner_default"]["memory_per_robot_mb"],
+        "memory_per_robot_mb_cpu_preset": results["learner"]["memory_per_robot_mb"],
     }
     ratios = results["ratios"]
     results["targets"] = {
@@ -492,7 +492,7 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         (f"(c) vector env, {workers} workers, {robots} robots", f"vector_{workers}", robots),
         ("(c) same, pipes instead of shared memory", f"vector_{workers}_pipe", robots),
     ]
-    old, default, new = results["learner_old"], results["learner_default"], results["learner"]
+    old, default, new = results["learner_old"], results["learner"], results["learner_candidate"]
     lines = [
         f"repro bench: {m['cpu']}, {m['cores']} cores, load average {m['load_average_at_start'][0]:.2f} at start",
         f"control steps/s (60 Hz control; physics: this build {default['physics']}, (a) 240 Hz x 4); vector rows are "

@@ -29,7 +29,7 @@ def test_json_has_every_rate_and_ratio(quick_run):
     assert ratios["vector_2_over_1_contact"] == pytest.approx(rate("vector_2", "contact") / rate("vector_1", "contact"))
     assert ratios["shm_over_pipe_random"] == pytest.approx(rate("vector_2", "random") / rate("vector_2_pipe", "random"))
     assert 0 < ratios["learner_share"] < 1
-    train = quick_run["learner_default"]["robot_steps_per_s"]
+    train = quick_run["learner"]["robot_steps_per_s"]
     assert ratios["train_over_naive"] == pytest.approx(train / rate("naive", "contact"))
     assert set(quick_run["targets"]) == {
         "single_over_naive_contact", "vector_2_over_1_contact", "memory_per_robot_mb_cpu_preset", "train_over_naive",
@@ -45,7 +45,7 @@ def test_training_is_timed_as_the_first_campaign_as_now_and_on_the_candidate_phy
     default's run gives the memory per robot at its robots per worker."""
     from repro.envs.physics import PHYSICS
 
-    old, default, new = quick_run["learner_old"], quick_run["learner_default"], quick_run["learner"]
+    old, default, new = quick_run["learner_old"], quick_run["learner"], quick_run["learner_candidate"]
     ratios = quick_run["ratios"]
     assert (old["physics_dt"], old["substeps"], old["physics"]) == (1 / 240, 4, "240 Hz x 4")
     assert (default["physics_dt"], default["substeps"]) == (1 / 240, 4)
