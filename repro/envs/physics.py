@@ -13,8 +13,8 @@ class SimulationConfig:
     """Physics settings. docs/physics.md gives the evidence behind each default."""
 
     # 240 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt. An end-stop
-    # guard inside the limits fixes that at 120 and 180 Hz, but 120 Hz fails V3's scripted sit-up and 180 Hz V2_7's
-    # scripted roll-over (docs/physics.md), so the default stays at 240 Hz.
+    # guard inside the limits fixes that at 180 Hz (physics v2); 120 Hz fails V3's scripted sit-up. The default stays
+    # at 240 Hz, the first campaign's (docs/physics.md).
     physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
     substeps: int = 4  # physics steps per control step (60 Hz control)
     self_collision: bool = True

@@ -20,7 +20,7 @@ from repro.experiments.recording import EpisodeRecorder
 from repro.experiments.registry import EXPERIMENTS
 from repro.experiments.rlgames_adapter import env_info
 from repro.experiments.rlgames_lib import Runner
-from repro.experiments.training import latest_checkpoint, rl_games_params, run_metadata
+from repro.experiments.training import latest_checkpoint, rl_games_params, rollout_threads, run_metadata
 from repro.results import RUN_FILE, read_run
 
 
@@ -72,18 +72,13 @@ def evaluate(plan: RunPlan, progress: bool = True, checkpoint: tuple[int, Path] 
     player = load_policy(trained, checkpoint)
     recorder = EpisodeRecorder.for_plan(plan, progress=progress)
     start = time.perf_counter()
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # all rollout: the workers need the cores (as in training, `LearnerThreads`)
-    try:
-        with plan.vector_env() as env:
-            obs = env.reset()
-            while not recorder.done:
-                with torch.no_grad():
-                    action = player.get_action(torch.from_numpy(obs), is_deterministic=True)
-                obs, _, _, _, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
-                recorder.record(info["skill_rewards"], info["reward_terms"], info["episode"], info["window_step"])
-    finally:
-        torch.set_num_threads(threads)
+    with rollout_threads(), plan.vector_env() as env:
+        obs = env.reset()
+        while not recorder.done:
+            with torch.no_grad():
+                action = player.get_action(torch.from_numpy(obs), is_deterministic=True)
+            obs, _, _, _, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
+            recorder.record(info["skill_rewards"], info["reward_terms"], info["episode"], info["window_step"])
     recorder.close()
     meta = writer.read_run()
     meta.update(status="finished", wall_time=time.perf_counter() - start,

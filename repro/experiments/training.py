@@ -6,6 +6,7 @@ rl_games itself is reached here and in `repro.experiments.rlgames_adapter` (the 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import platform
@@ -191,13 +192,26 @@ def restore(algo, checkpoint: Path) -> None:
     algo.set_full_state_weights(checkpoints.load(checkpoint, algo.ppo_device), set_epoch=True)
 
 
+@contextlib.contextmanager
+def rollout_threads():
+    """One torch thread in this process while the workers step the robots (a deployment test, all rollout); torch's
+    own count again after. See `LearnerThreads`."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 class LearnerThreads(AlgoObserver):
     """Torch threads in the learner's process: one while the workers step the robots, all of them for the update.
 
-    During a rollout the parent's forward passes are small and its OpenMP threads would take cores from the workers
-    (measured 1.2x faster rollouts with one); during the update the workers wait. Results do not change: the paper
-    network's forward and gradients are bit-equal at 1 and 2 threads, and the golden CSVs match either way.
-    `split=False` keeps torch's own thread count throughout (the bench's "before" row).
+    During a rollout the parent's forward passes are small, and its OpenMP threads compete with the workers for the
+    cores: with other work on the cores, rollouts ran 1.2x faster with one thread; alone on a 2-core VM the
+    difference was within its noise (docs/speed.md). During the update the workers wait. Results do not change: the
+    paper network's forward and gradients are bit-equal at 1 and 2 threads, and the golden CSVs match either way.
+    `split=False` keeps torch's own thread count throughout (the bench's first-campaign row).
     """
 
     def __init__(self, split: bool = True):

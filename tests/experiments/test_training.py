@@ -400,6 +400,8 @@ def test_the_learner_has_one_torch_thread_in_rollouts_and_all_of_them_in_updates
     from repro.experiments import training
 
     threads = torch.get_num_threads()
+    if threads == 1:
+        pytest.skip("torch has one thread here: a rollout's and an update's counts cannot differ")
     seen = {"rollout": set(), "update": set()}
     record_infos, optimizer_step = training.TrainingObserver.process_infos, torch.optim.Adam.step
 
