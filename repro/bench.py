@@ -340,13 +340,13 @@ def with_physics(plan, physics: SimulationConfig):
 
 
 def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOCHS,
-                    physics: SimulationConfig | None = None, split_threads: bool = True) -> dict[str, Any]:  # fmt: skip
+                    physics: SimulationConfig = OLD_PHYSICS, split_threads: bool = True) -> dict[str, Any]:  # fmt: skip
     """A short rl_games training at the `cpu` preset (paper network): robot-steps/s, PPO included, the learner's
     share of wall time, and the workers' peak memory per robot at the preset's robots per worker.
 
     The robots flail at full torque from the first step (the `no-clamp` experiment): a training episode's first
     epochs under the clamp's low torque, robots lying still, would time the cheapest part of the episode only.
-    `physics` (a `SimulationConfig`, default `NEW_PHYSICS`) sets the time step (`with_physics`); `split_threads`
+    `physics` (a `SimulationConfig`, default the default physics) sets the time step (`with_physics`); `split_threads`
     gives the learner one torch thread during rollouts, as training does (`LearnerThreads`).
     """
     from repro.experiments.plan import RunPlan
@@ -360,7 +360,7 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
     timer = _epoch_timer(split_threads)
     with tempfile.TemporaryDirectory() as folder:
         plan = RunPlan(EXPERIMENTS.get_experiment(LEARNER_EXPERIMENT), preset, seed=0, results_dir=Path(folder))
-        plan = with_physics(plan, NEW_PHYSICS if physics is None else physics)
+        plan = with_physics(plan, physics)
         params = rl_games_params(plan)
         params["config"].update(max_epochs=epochs, train_dir=folder, env_name=BENCH_ENV_NAME)
         runner = Runner(algo_observer=timer)
