@@ -81,8 +81,8 @@ EXPERIMENT_COLOURS = {
 }
 
 # What `repro figures` draws from results (structure diagrams need none; render's and bench's files are not its own).
-DRAWN_FROM_RESULTS = ("training_*.png", "ablation_*.png", "against_full_*.png", "deployment*.png", "diagnostics_*.png",
-                      "forks_*.png", "*.md")
+DRAWN_FROM_RESULTS = ("training_*.png", "ablation_*.png", "against_full_*.png", "before_after_*.png", "deployment*.png",
+                      "diagnostics_*.png", "forks_*.png", "*.md")
 DRAWN_ON_REQUEST = ("study_*",)  # `repro figures --study` draws these; the default pass leaves them alone
 
 

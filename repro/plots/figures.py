@@ -81,6 +81,7 @@ PAPER_DEPLOY_RATIOS = {"deploy-no-clamp": {"walk": 0.90, "stand": 0.83}}
 TRAINING_FILE = "training_{experiment}.png"
 ABLATION_FILE = "ablation_structures.png"
 AGAINST_FULL_FILE = "against_full_{experiment}.png"
+BEFORE_AFTER_FILE = "before_after_{experiment}_{preset}.png"
 DEPLOYMENT_FILE = "deployment.png"
 ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
@@ -95,6 +96,8 @@ TRAINING = (*TRAINING_EXPERIMENTS, *UNTRAINED_EXPERIMENTS)  # the registry's ord
 DEPLOYMENTS = (DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS)
 FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.1, "alpha": 0.9}
 FLOOR_LABEL = "{floor} median (floor)"  # the floor's experiment, e.g. untrained
+BEFORE_AFTER_COLOURS = ("#000000", "#d62728")  # before, after
+MEDIAN_ROBOT = 0.5  # above this fraction passing, the median robot passes
 
 
 # Each kind of figure's layout (inches; see drawing.Margins): what constrained layout gave them.
@@ -419,6 +422,62 @@ def against_full_figure(results: Results, name: str) -> Figure:
                  f"{stats.scale_label(runs)}; shaded: first to third quartile")  # fmt: skip
     _legend(fig, axes[0])
     return COMPARISON_MARGINS.apply(fig)
+
+
+def before_after_figure(results: Results, before: tuple[str, str], after: tuple[str, str]) -> Figure:
+    """A change that needs its own preset or rewards (say, `full-rewards_v2` at `cpu-physicsv2`) against the runs
+    it replaces (`full` at `cpu`): per skill, the fraction of robots passing per episode, seeds pooled (thick) and
+    each seed (thin), each side beside its own untrained floor (dashed). Fractions rather than rewards, because
+    each side is judged by its own skill rewards, whose values do not compare across reward versions.
+
+    Args:
+        results: Runs of both sides and of their floors.
+        before, after: (experiment, preset) of each side.
+
+    Raises:
+        ResultsError: A side has no complete episode.
+    """
+    fig = Figure(figsize=(3 * PANEL_SIZE[0] * 0.8, 2 * PANEL_SIZE[1] + 1.1))
+    axes = list(fig.subplots(2, 3, sharex=True, sharey=True).ravel())
+    labels = []
+    for (experiment, preset), colour in zip((before, after), BEFORE_AFTER_COLOURS, strict=True):
+        side = results.select(experiment=experiment, preset=preset)
+        if side.episodes.empty:
+            raise ResultsError(f"{results.root}: no complete episode of {experiment!r} at preset {preset!r}")
+        label = f"{experiment} ({preset})"
+        labels.append(f"{label}: {stats.scale_label(stats.with_episodes(side))}")
+        pooled = stats.pass_fractions(side.episodes)
+        seeds = {seed: stats.pass_fractions(rows) for seed, rows in side.episodes.groupby("seed")}
+        floor_name = floor_experiment(experiment)
+        floor = results.select(experiment=floor_name, preset=preset).episodes if floor_name else pd.DataFrame()
+        levels = stats.floor_levels(floor, "passed") if not floor.empty else pd.Series(dtype=float)
+        for ax, skill in zip(axes, SKILL_ORDER, strict=True):
+            for frame in seeds.values():
+                rows = frame.loc[frame["skill"] == skill]
+                ax.plot(rows["episode"] + FIRST_SHOWN, rows["fraction"], color=colour, alpha=0.35, linewidth=0.8,
+                        label="_nolegend_", gid=f"seed:{label}")  # fmt: skip
+            rows = pooled.loc[pooled["skill"] == skill]
+            ax.plot(rows["episode"] + FIRST_SHOWN, rows["fraction"], color=colour, linewidth=2, label=label,
+                    gid=label, marker="o" if len(rows) <= MARKER_MAX_POINTS else None, markersize=3)  # fmt: skip
+            if skill in levels.index:
+                ax.axhline(levels[skill], color=colour, gid=f"floor:{label}", label=f"{floor_name} ({preset}), "
+                           "floor", **FLOOR_STYLE)  # fmt: skip
+    for ax, skill in zip(axes, SKILL_ORDER, strict=True):
+        ax.axhline(MEDIAN_ROBOT, color="0.6", linewidth=0.7, linestyle=":", gid="median robot",
+                   label="above: the median robot passes")  # fmt: skip
+        ax.set_title(SKILL_LABELS[skill])
+        ax.set_ylim(-0.02, 1.02)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlabel("episode")
+        ax.set_ylabel("fraction of robots passing")
+        ax.label_outer()
+    fig.suptitle(f"Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}, robots passing "
+                 "each skill per episode\n(thick: seeds pooled; thin: each seed; each run judged by its own rewards: "
+                 "under other rewards a pass can be another pose, docs/reward-ladder.md)\n" + "\n".join(labels))
+    handles, names = axes[0].get_legend_handles_labels()
+    unique = dict(zip(names, handles, strict=True))
+    fig.legend(list(unique.values()), list(unique), loc="outside lower center", ncol=3, fontsize=9)
+    return Margins(top=1.15, bottom=1.0, hgap=0.38).apply(fig)
 
 
 def deployment_figure(results: Results) -> Figure:
@@ -783,6 +842,15 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
         comparisons.append(Job(AGAINST_FULL_FILE.format(experiment=name), f"`{name}` against `full` at the seeds "
                                "both have: the before and after of a change", runs(REFERENCE_EXPERIMENT, name),
                                partial(against_full_figure, name=name)))  # fmt: skip
+    before = (REFERENCE_EXPERIMENT, chosen)
+    for key in sorted({(k.experiment, k.preset) for k in everything.runs}):
+        if key[0].startswith(f"{REFERENCE_EXPERIMENT}-rewards_") and key[1].split("-")[0] == chosen.split("-")[0]:
+            floors = {(floor_experiment(name), preset) for name, preset in (before, key)}
+            comparisons.append(Job(BEFORE_AFTER_FILE.format(experiment=key[0], preset=key[1]), f"`{key[0]}` at "
+                                   f"`{key[1]}` against `full` at `{chosen}`: robots passing each skill per episode, "
+                                   "each beside its own floor", frozenset(k for k in everything.runs if (k.experiment,
+                                   k.preset) in {before, key, *floors}), partial(before_after_figure, before=before,
+                                   after=key)))  # fmt: skip
     episodes = set(results.episodes["experiment"])
     if set(TRAINING) & episodes:
         tables.append(Job(ACQUISITION_FILE, "the episode in which the median robot first passes each skill, every "
@@ -816,7 +884,7 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
                           "the robots passing, beside the floor", frozenset({key}) | runs(floor_experiment(
                           key.experiment)), partial(episode_table_markdown, key=key)))  # fmt: skip
     forks = fork_jobs(everything, chosen)
-    against = [j for j in comparisons if j.name.startswith("against_full_")]
+    against = [j for j in comparisons if j.name.startswith(("against_full_", "before_after_"))]
     comparisons = [j for j in comparisons if j not in against]
     return [*training[:1], *comparisons, *training[1:], *against, *[j for j in forks if j.is_figure], *figures,
             *structure_jobs(), *tables, *[j for j in forks if not j.is_figure]]
@@ -984,6 +1052,7 @@ def _last_episodes(episodes: pd.DataFrame) -> pd.DataFrame:
 __all__: Sequence[str] = [
     "ablation_figure",
     "against_full_figure",
+    "before_after_figure",
     "choose_preset",
     "deployment_figure",
     "diagnostics_figure",

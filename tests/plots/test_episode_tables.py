@@ -7,7 +7,7 @@ from results_fixture import write_level_run
 from test_figures import lines_by_gid
 
 from repro.plots.episodes import episode_table_markdown
-from repro.plots.figures import against_full_figure, main, skill_acquisition_markdown
+from repro.plots.figures import against_full_figure, before_after_figure, main, skill_acquisition_markdown
 from repro.results import SKILL_ORDER, ResultsError, RunKey, load_results
 
 
@@ -74,3 +74,28 @@ def test_an_own_experiment_is_drawn_against_full_at_their_common_seeds(tmp_path)
     logged = []
     main(other, tmp_path / "figures_other", preset="cpu", log=logged.append)
     assert any(line.startswith("skipped against_full_full-mine.png: ") for line in logged)
+
+
+def test_a_run_on_other_rewards_and_preset_is_drawn_before_and_after_against_full(tmp_path):
+    """`full-rewards_v2` at `cpu-physicsv2` is drawn against `full` at `cpu`, each beside its own floor, as
+    fractions of robots passing (seeds pooled and each seed); a pass at the drawn preset alone makes no figure."""
+    write_run(tmp_path, "full", range(2), lambda e: 0.5, passing_robots=1, seed=0)
+    write_run(tmp_path, "full", range(2), lambda e: 0.5, passing_robots=3, seed=1)
+    write_run(tmp_path, "untrained", range(1), lambda e: 0.1)
+    write_level_run(tmp_path, "full-rewards_v2", "cpu-physicsv2", range(3), lambda e: 0.9, passing_robots=4)
+    write_level_run(tmp_path, "untrained-rewards_v2", "cpu-physicsv2", range(1), lambda e: 0.1, passing_robots=2)
+    fig = before_after_figure(load_results(tmp_path), ("full", "cpu"), ("full-rewards_v2", "cpu-physicsv2"))
+    roll_over = fig.axes[0]
+    pooled = {line.get_gid(): list(line.get_ydata()) for line in roll_over.lines}
+    assert pooled["full (cpu)"] == [0.5, 0.5]  # 1 + 3 of 8 robots
+    assert pooled["full-rewards_v2 (cpu-physicsv2)"] == [1.0, 1.0, 1.0]
+    assert pooled["floor:full (cpu)"] == [0.0, 0.0] and pooled["floor:full-rewards_v2 (cpu-physicsv2)"] == [0.5, 0.5]
+    seeds = sorted(list(line.get_ydata()) for line in roll_over.lines if line.get_gid() == "seed:full (cpu)")
+    assert seeds == [[0.25, 0.25], [0.75, 0.75]]
+    assert "preset cpu-physicsv2" in fig.get_suptitle() and "own rewards" in fig.get_suptitle()
+    written = main(tmp_path, tmp_path / "figures", preset="cpu", log=lambda message: None)
+    assert tmp_path / "figures" / "before_after_full-rewards_v2_cpu-physicsv2.png" in written
+    logged = []
+    main(tmp_path, tmp_path / "other", preset="cpu-physicsv2", log=logged.append)
+    assert any(line.startswith("skipped before_after_full-rewards_v2_cpu-physicsv2.png: ") and "no complete episode "
+               "of 'full' at preset 'cpu-physicsv2'" in line for line in logged)  # fmt: skip
