@@ -18,8 +18,10 @@ at the `cpu` preset (its robots flailing, PPO included, through rl_games as `rep
 the same bench: as the first campaign trained (`OLD_PHYSICS`, 240 Hz x 4 substeps, torch's threads throughout), as
 `repro run` trains now (the same physics, one torch thread in the learner during rollouts: `LearnerThreads`), and
 under the candidate physics (`NEW_PHYSICS`, v2) as well; `train_new_over_old` is the last over the first,
-`thread_split_speedup` the second over the first. The training runs give the learner's
-share of wall time and the workers' peak memory per robot at the preset's robots per worker (peak RSS / robots).
+`thread_split_speedup` the second over the first. The three are timed in interleaved rounds (each round runs
+them in a rotated order) and each reports its median round, so that a minute's slowdown of a shared VM falls on all
+three alike. The training runs give the learner's share of wall time and the workers' peak memory per robot at the
+preset's robots per worker (peak RSS / robots).
 """
 
 from __future__ import annotations
@@ -49,8 +51,10 @@ WARMUP_STEPS = 5  # control steps before timing starts
 NAIVE_SETTLE_STEPS = 90  # control steps the naive robot lies still before timing (as SimulationConfig.settle_steps)
 LEARNER_EXPERIMENT = "no-clamp"  # full torque from the first step: the robots flail, as late in a training episode
 LEARNER_EPOCHS = 3  # rl_games epochs of the learner-share run; the first one is left out of the share
+LEARNER_ROUNDS = 3  # interleaved rounds of the three training rows; each reports its median round
 QUICK_LEARNER_ROBOTS = 4
 QUICK_LEARNER_EPOCHS = 2
+QUICK_LEARNER_ROUNDS = 1
 BENCH_EPISODE_STEPS = 10**9  # no window end inside a measurement
 TARGET_SINGLE_OVER_NAIVE = 1.2  # (b) / (a), contact-heavy, self-collision on
 TARGET_WORKER_SCALING = 1.8  # (c) 2 workers / (c) 1 worker
@@ -388,6 +392,24 @@ def measure_learner(workers: int, robots: int | None, epochs: int = LEARNER_EPOC
             "source": "repro.experiments.training.rl_games_params(cpu preset) run through rl_games Runner"}  # fmt: skip
 
 
+def interleaved(measures: dict[str, Callable[[], dict[str, Any]]], rounds: int,
+                log=print) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """Run each measure once per round, the order rotated each round; each name gets its median round's result
+    (by `robot_steps_per_s`; the lower middle for an even count) with `rounds_robot_steps_per_s`, every round's
+    rate in the order run."""
+    names, runs = list(measures), {name: [] for name in measures}
+    for r in range(rounds):
+        for name in names[r % len(names):] + names[: r % len(names)]:
+            log(f"  measuring {name} (round {r + 1} of {rounds}) ...", flush=True)
+            runs[name].append(measures[name]())
+    out = {}
+    for name, results in runs.items():
+        ranked = sorted(results, key=lambda result: result["robot_steps_per_s"])
+        out[name] = {**ranked[(len(ranked) - 1) // 2],
+                     "rounds_robot_steps_per_s": [result["robot_steps_per_s"] for result in results]}  # fmt: skip
+    return out
+
+
 def machine_info() -> dict[str, Any]:
     from repro.envs.pool import available_cores
 
@@ -407,7 +429,7 @@ def _ratio(a: float, b: float) -> float:
 
 def run(seconds: float, workers: int, robots: int, learner_robots: int | None = None,
         learner_epochs: int = LEARNER_EPOCHS, batch_robots: int = BATCH_ROBOTS,
-        log=print) -> dict[str, Any]:  # fmt: skip
+        learner_rounds: int = LEARNER_ROUNDS, log=print) -> dict[str, Any]:  # fmt: skip
     """Every measurement of `repro bench`, as one JSON-ready dict."""
     started = time.perf_counter()
     results: dict[str, Any] = {"machine": machine_info(), "seconds_per_case": seconds}
@@ -419,13 +441,15 @@ def run(seconds: float, workers: int, robots: int, learner_robots: int | None = 
         ("vector_1", lambda: measure_vector(1, robots, seconds)),
         (f"vector_{workers}", lambda: measure_vector(workers, robots, seconds)),
         (f"vector_{workers}_pipe", lambda: measure_vector(workers, robots, seconds, "pipe", cases=("random",))),
-        ("learner_old", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS, False)),
-        ("learner", lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS)),
-        ("learner_candidate", lambda: measure_learner(workers, learner_robots, learner_epochs, NEW_PHYSICS)),
     ]
     for name, measure in steps:
         log(f"  measuring {name} ...", flush=True)
         results[name] = measure()
+    results.update(interleaved({
+        "learner_old": lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS, False),
+        "learner": lambda: measure_learner(workers, learner_robots, learner_epochs, OLD_PHYSICS),
+        "learner_candidate": lambda: measure_learner(workers, learner_robots, learner_epochs, NEW_PHYSICS),
+    }, learner_rounds, log))  # fmt: skip
 
     def rate(key: str, case: str) -> float:
         return results[key]["rates"][case]
@@ -528,7 +552,9 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         f"({new['physics']}) {new['robot_steps_per_s']:.0f} robot-steps/s = {r['train_new_over_old']:.2f}x "
         f"(target >= {TARGET_TRAIN_NEW_OVER_OLD}); update {old['update_s']:.2f} / {default['update_s']:.2f} / "
         f"{new['update_s']:.2f} s, rollouts {old['env_step_s']:.2f} / {default['env_step_s']:.2f} / "
-        f"{new['env_step_s']:.2f} s",
+        f"{new['env_step_s']:.2f} s (each the median of {len(default['rounds_robot_steps_per_s'])} interleaved "
+        "round(s): " + "; ".join(", ".join(f"{rate:.0f}" for rate in row["rounds_robot_steps_per_s"])
+                                 for row in (old, default, new)) + ")",
         "(b) step time, ms: " + _parts(results["single"]["breakdown_ms"]),
         f"one worker's batch of {results['batch']['robots']} flailing robots: {results['batch']['rate']:.0f} "
         "robot-steps/s; ms per robot-step: " + _parts(results["batch"]["breakdown_ms"]),
@@ -571,9 +597,10 @@ def main(workers: int, robots: int | None = None, seconds: float = TIMED_SECONDS
     seconds = QUICK_SECONDS if quick else seconds
     learner_robots = QUICK_LEARNER_ROBOTS if quick else None
     learner_epochs = QUICK_LEARNER_EPOCHS if quick else LEARNER_EPOCHS
+    learner_rounds = QUICK_LEARNER_ROUNDS if quick else LEARNER_ROUNDS
     batch_robots = QUICK_BATCH_ROBOTS if quick else BATCH_ROBOTS
     print(f"repro bench: {seconds:g} s per case, {workers} workers, {robots} robots", flush=True)
-    results = run(seconds, workers, robots, learner_robots, learner_epochs, batch_robots)
+    results = run(seconds, workers, robots, learner_robots, learner_epochs, batch_robots, learner_rounds)
     results["quick"] = quick
     print(format_table(results, workers, robots))
     if json_path is not None:

@@ -130,3 +130,23 @@ def test_bench_is_a_subcommand_of_the_one_parser(capsys):
     out = capsys.readouterr().out
     assert out.startswith("usage: repro bench") and all(f"--{o}" in out for o in ("json", "seconds", "workers",
                                                                                    "robots", "quick"))  # fmt: skip
+
+
+def test_training_rows_are_timed_in_interleaved_rotated_rounds_and_report_their_median_round():
+    """Three rounds of three rows: each round starts one row later, so no row always runs first; each row keeps
+    its median round (the whole result of that round) and every round's rate."""
+    from repro.bench import interleaved
+
+    order, rates = [], {"a": iter([30, 10, 20]), "b": iter([1, 3, 2]), "c": iter([5, 5, 9])}
+
+    def measure(name):
+        def run():
+            order.append(name)
+            rate = next(rates[name])
+            return {"robot_steps_per_s": rate, "update_s": rate / 10}
+        return run
+
+    out = interleaved({name: measure(name) for name in "abc"}, 3, log=lambda *a, **k: None)
+    assert order == ["a", "b", "c", "b", "c", "a", "c", "a", "b"]
+    assert out["a"] == {"robot_steps_per_s": 20, "update_s": 2.0, "rounds_robot_steps_per_s": [30, 10, 20]}
+    assert out["b"]["robot_steps_per_s"] == 2 and out["c"]["robot_steps_per_s"] == 5
