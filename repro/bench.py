@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from repro.envs.physics import PHYSICS, SimulationConfig
-from repro.machine import cpuinfo
+from repro.machine import cpu as machine_cpu
 from repro.rewards.structures import DEFAULT_STRUCTURE, make_reward
 
 TIMED_SECONDS = 5.0  # s of stepping per measured case
@@ -413,7 +413,7 @@ def interleaved(measures: dict[str, Callable[[], dict[str, Any]]], rounds: int,
 def machine_info() -> dict[str, Any]:
     from repro.envs.pool import available_cores
 
-    cpu = cpuinfo("model name") or platform.processor() or "unknown"
+    cpu = machine_cpu().name
     versions = {}
     for package in ("pybullet", "numpy", "torch", "rl-games"):
         with contextlib.suppress(metadata.PackageNotFoundError):

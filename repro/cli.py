@@ -27,7 +27,7 @@ from repro.experiments.registry import (
     campaign,
     with_rewards,
 )
-from repro.machine import cpuinfo
+from repro.machine import cpu as machine_cpu
 from repro.rewards.skills import DEFAULT_REWARDS, REWARD_VERSIONS
 
 if TYPE_CHECKING:
@@ -323,7 +323,7 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
     if left and preset in PRESETS:
         robot_steps = left * PRESETS[preset].num_robots * PRESETS[preset].episode_steps
         estimate = f"{left} episodes ({robot_steps:,} robot-steps) left"
-        cpu = cpuinfo("model name")
+        cpu = machine_cpu().name
         here = [speed for speed, made_on in speeds if cpu and made_on == cpu]  # machines differ about 2x in speed
         here = here if len(here) >= SAME_CPU_RUNS else []
         if speeds:

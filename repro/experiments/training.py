@@ -29,7 +29,7 @@ from repro.experiments.plan import RunPlan
 from repro.experiments.recording import DiagnosticsRecorder, EpisodeRecorder
 from repro.experiments.rlgames_adapter import ENV_NAME  # importing it registers the env with rl_games
 from repro.experiments.rlgames_lib import AlgoObserver, Runner
-from repro.machine import cpuinfo
+from repro.machine import cpu
 from repro.results import DIAGNOSTICS_FILE, EPISODES_FILE, EPOCHS_FILE, RunWriter, load_run_folder
 from repro.rewards.skills import PASSING_SCORES
 
@@ -155,8 +155,9 @@ def versions() -> dict[str, str | None]:
 
 
 def machine() -> dict[str, Any]:
-    return {"node": platform.node(), "processor": platform.machine(), "cpu": cpuinfo("model name"),
-            "vendor": cpuinfo("vendor_id"), "cpus": os.cpu_count(),
+    here = cpu()  # also where /proc/cpuinfo is missing (macOS, Windows)
+    return {"node": platform.node(), "processor": platform.machine(), "cpu": here.name, "vendor": here.vendor,
+            "cpus": os.cpu_count(),
             "python": platform.python_version(), "system": platform.platform()}  # fmt: skip
 
 

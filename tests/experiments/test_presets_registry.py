@@ -10,7 +10,7 @@ from repro.experiments.plan import RunPlan
 from repro.experiments.presets import CPU, PAPER, PRESETS, SMOKE, Preset, get_preset
 from repro.experiments.registry import EXPERIMENTS, FLOOR_EPISODES, Experiment, Registry, campaign
 from repro.experiments.training import rl_games_params
-from repro.machine import cpuinfo
+from repro.machine import cpu
 
 TRAINING = ["full", "single", "sum", "linear", "tree", "no-ego", "no-cpg", "no-clamp", "untrained",
             "untrained-no-clamp"]  # fmt: skip
@@ -231,7 +231,7 @@ def test_status_estimates_the_time_left_from_finished_training_runs(tmp_path):
         f"{left} episodes ({left * 4 * 64:,} robot-steps) left: about {minutes:.0f} minutes at 200 robot-steps/s, "
         "the median speed of the 3 finished training runs here (on the machines that made them)")
     # Once SAME_CPU_RUNS finished runs were made on this machine's CPU, the estimate is at their speeds alone.
-    here = cpuinfo("model name")
+    here = cpu().name
     for name, speed in (("no-ego", 150.0), ("no-cpg", 120.0), ("no-clamp", 180.0)):
         RunWriter(tmp_path, name, "smoke", 0).write_run(
             STATUS_META | {"status": "finished", "steps_per_second": speed, "machine": {"cpu": here}})

@@ -19,7 +19,7 @@ from repro.errors import ReproError
 from repro.experiments import runs
 from repro.experiments.presets import SMOKE
 from repro.experiments.registry import EXPERIMENTS
-from repro.machine import cpuinfo
+from repro.machine import cpu
 from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
@@ -114,7 +114,7 @@ def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, refe
     assert time.monotonic() - sent < 15
     meta = json.loads((tmp_path / RUN / "run.json").read_text())
     assert meta["status"] == "interrupted" and meta["stopped_by"] == stop.name
-    assert meta["machine"]["cpu"] and meta["machine"]["cpu"] == cpuinfo("model name")  # which machine made it
+    assert meta["machine"]["cpu"] and meta["machine"]["cpu"] == cpu().name  # which machine made it
     lines = err.strip().splitlines()
     assert f"stopped by {stop.name}" in lines[-1] and "--resume` continues it" in lines[-1]
     assert "Traceback" not in err and "Traceback" not in runs.log_path(tmp_path / RUN).read_text()
