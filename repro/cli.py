@@ -10,7 +10,7 @@ import statistics
 import sys
 import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from repro import bench
 from repro.envs.pool import available_cores
@@ -417,9 +417,17 @@ def cmd_figures(args) -> int:
     return 0
 
 
-def _checkpoint_run(args, command: str) -> tuple:
-    """(experiment, preset, seed) to play `args.checkpoint` in (its run folder's, overridden by the flags), and
-    whether that is how its own run trained it."""
+class CheckpointRun(NamedTuple):
+    """What to play a checkpoint in: its run folder's experiment, preset and seed, overridden by the flags."""
+
+    experiment: Experiment
+    preset: Preset
+    seed: int
+    as_trained: bool  # the run folder's own experiment and preset: what the checkpoint was trained in
+
+
+def _checkpoint_run(args, command: str) -> CheckpointRun:
+    """Where to play `args.checkpoint` (`CheckpointRun`)."""
     from repro.experiments.rendering import check_checkpoint, run_of_checkpoint
 
     checkpoint = Path(args.checkpoint)
@@ -432,15 +440,15 @@ def _checkpoint_run(args, command: str) -> tuple:
     experiment = EXPERIMENTS[args.experiment] if args.experiment else experiment
     preset = PRESETS[args.preset] if args.preset else preset
     as_trained = found is not None and found[:2] == (experiment, preset)
-    return experiment, preset, seed if args.seed is None else args.seed, as_trained
+    return CheckpointRun(experiment, preset, seed if args.seed is None else args.seed, as_trained)
 
 
 def cmd_render(args) -> int:
     from repro.experiments.rendering import render_policy
 
-    experiment, preset, seed, _ = _checkpoint_run(args, "render")
-    for path in render_policy(Path(args.checkpoint), experiment, preset, Path(args.out), steps=args.steps, seed=seed,
-                              stochastic=args.stochastic, best_of=args.best_of):  # fmt: skip
+    run = _checkpoint_run(args, "render")
+    for path in render_policy(Path(args.checkpoint), run.experiment, run.preset, Path(args.out), steps=args.steps,
+                              seed=run.seed, stochastic=args.stochastic, best_of=args.best_of):  # fmt: skip
         print(path)
     return 0
 
@@ -449,9 +457,9 @@ def cmd_inspect(args) -> int:
     from repro.experiments.rendering import inspect_policy
 
     checkpoint = Path(args.checkpoint)
-    experiment, preset, seed, as_trained = _checkpoint_run(args, "inspect")
-    record_in = checkpoint.parent.parent if as_trained else None  # poses belong to the run that made the checkpoint
-    print(inspect_policy(checkpoint, experiment, preset, robots=args.robots, seed=seed, steps=args.steps,
+    run = _checkpoint_run(args, "inspect")
+    record_in = checkpoint.parent.parent if run.as_trained else None  # poses belong to the run that made it
+    print(inspect_policy(checkpoint, run.experiment, run.preset, robots=args.robots, seed=run.seed, steps=args.steps,
                          stochastic=not args.mean_actions, log=lambda line: print(line, file=sys.stderr),
                          record_in=record_in))  # fmt: skip
     return 0
