@@ -82,6 +82,7 @@ TRAINING_FILE = "training_{experiment}.png"
 ABLATION_FILE = "ablation_structures.png"
 AGAINST_FULL_FILE = "against_full_{experiment}.png"
 BEFORE_AFTER_FILE = "before_after_{experiment}_{preset}.png"
+BEFORE_AFTER_TABLE = "before_after_{experiment}_{preset}.md"
 DEPLOYMENT_FILE = "deployment.png"
 ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
@@ -480,6 +481,54 @@ def before_after_figure(results: Results, before: tuple[str, str], after: tuple[
     return Margins(top=1.15, bottom=1.0, hgap=0.38).apply(fig)
 
 
+def before_after_markdown(results: Results, before: tuple[str, str], after: tuple[str, str]) -> str:
+    """The skill-acquisition table of `before_after_figure`'s two sides, each beside its own floor: the episode in
+    which the median robot first passes each skill, seeds pooled, and in brackets each seed where they differ.
+
+    Raises:
+        ResultsError: A side has no complete episode.
+    """
+    header, columns, robots, recorded = ["skill", "paper (full)"], {}, [], []
+    for experiment, preset in (before, after):
+        for name in (experiment, floor_experiment(experiment)):
+            rows = results.select(experiment=name, preset=preset).episodes if name else pd.DataFrame()
+            if name == experiment and rows.empty:
+                raise ResultsError(f"{results.root}: no complete episode of {experiment!r} at preset {preset!r}")
+            if rows.empty:
+                continue
+            rows = rows.assign(experiment=str(name))
+            pooled = stats.first_passing_episode(rows)[str(name)]
+            seeds = [stats.first_passing_episode(seed_rows)[str(name)] for _, seed_rows in rows.groupby("seed")]
+            columns[f"{name} ({preset})"] = (pooled, seeds)
+            robots.append(_robots(results.select(preset=preset), name))
+            recorded.append(str(int(rows["episode"].max()) + 1))
+
+    def cell(first) -> str:
+        return "never" if pd.isna(first) else str(int(first) + 1)
+
+    header += list(columns)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for skill in SKILL_ORDER:
+        cells = [SKILL_LABELS[skill], PAPER_ACQUISITION[skill]]
+        for pooled, seeds in columns.values():
+            alone = [cell(seed[skill]) for seed in seeds]
+            cells.append(cell(pooled[skill]) if set(alone) == {cell(pooled[skill])}
+                         else f"{cell(pooled[skill])} [{', '.join(alone)}]")  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("| episodes recorded | " + " | ".join([str(PAPER_EPISODES), *recorded]) + " |")
+    lines.append("| robots | not stated | " + " | ".join(robots) + " |")
+    return "\n".join([
+        f"# Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}",
+        "",
+        "Episode (counted from 1) in which the median robot first passes each skill, seeds pooled; in brackets each "
+        "seed alone where they differ. Each run is judged by its own skill rewards' passing scores: under other "
+        "rewards a pass can be another pose (docs/reward-ladder.md). Beside each side, its untrained floor.",
+        "",
+        *lines,
+        "",
+    ])  # fmt: skip
+
+
 def deployment_figure(results: Results) -> Figure:
     """Deployment tests (paper Fig. all_testing): full vs deploy-full vs deploy-no-cpg vs deploy-no-clamp.
 
@@ -846,11 +895,14 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
     for key in sorted({(k.experiment, k.preset) for k in everything.runs}):
         if key[0].startswith(f"{REFERENCE_EXPERIMENT}-rewards_") and key[1].split("-")[0] == chosen.split("-")[0]:
             floors = {(floor_experiment(name), preset) for name, preset in (before, key)}
+            sides = frozenset(k for k in everything.runs if (k.experiment, k.preset) in {before, key, *floors})
             comparisons.append(Job(BEFORE_AFTER_FILE.format(experiment=key[0], preset=key[1]), f"`{key[0]}` at "
                                    f"`{key[1]}` against `full` at `{chosen}`: robots passing each skill per episode, "
-                                   "each beside its own floor", frozenset(k for k in everything.runs if (k.experiment,
-                                   k.preset) in {before, key, *floors}), partial(before_after_figure, before=before,
+                                   "each beside its own floor", sides, partial(before_after_figure, before=before,
                                    after=key)))  # fmt: skip
+            tables.append(Job(BEFORE_AFTER_TABLE.format(experiment=key[0], preset=key[1]), f"`{key[0]}` at `{key[1]}` "
+                              f"against `full` at `{chosen}`: the episode the median robot first passes each skill",
+                              sides, partial(before_after_markdown, before=before, after=key)))  # fmt: skip
     episodes = set(results.episodes["experiment"])
     if set(TRAINING) & episodes:
         tables.append(Job(ACQUISITION_FILE, "the episode in which the median robot first passes each skill, every "
@@ -1053,6 +1105,7 @@ __all__: Sequence[str] = [
     "ablation_figure",
     "against_full_figure",
     "before_after_figure",
+    "before_after_markdown",
     "choose_preset",
     "deployment_figure",
     "diagnostics_figure",

@@ -7,7 +7,13 @@ from results_fixture import write_level_run
 from test_figures import lines_by_gid
 
 from repro.plots.episodes import episode_table_markdown
-from repro.plots.figures import against_full_figure, before_after_figure, main, skill_acquisition_markdown
+from repro.plots.figures import (
+    against_full_figure,
+    before_after_figure,
+    before_after_markdown,
+    main,
+    skill_acquisition_markdown,
+)
 from repro.results import SKILL_ORDER, ResultsError, RunKey, load_results
 
 
@@ -93,8 +99,17 @@ def test_a_run_on_other_rewards_and_preset_is_drawn_before_and_after_against_ful
     seeds = sorted(list(line.get_ydata()) for line in roll_over.lines if line.get_gid() == "seed:full (cpu)")
     assert seeds == [[0.25, 0.25], [0.75, 0.75]]
     assert "preset cpu-physicsv2" in fig.get_suptitle() and "own rewards" in fig.get_suptitle()
+    table = before_after_markdown(load_results(tmp_path), ("full", "cpu"), ("full-rewards_v2", "cpu-physicsv2"))
+    rows = {line.split(" | ")[0]: line for line in table.splitlines()}
+    assert rows["| skill"] == ("| skill | paper (full) | full (cpu) | untrained (cpu) | full-rewards_v2 "
+                               "(cpu-physicsv2) | untrained-rewards_v2 (cpu-physicsv2) |")  # fmt: skip
+    assert rows["| roll over"] == "| roll over | 2 | 1 [never, 1] | never | 1 | 1 |"  # half of 8; seed 1's 3 of 4
+    assert rows["| kneel"] == "| kneel | 4 | never | never | never | never |"
+    assert rows["| episodes recorded"] == "| episodes recorded | 53 | 2 | 1 | 3 | 1 |"
+    assert rows["| robots"] == "| robots | not stated | 8 robots (2 seeds) | 4 robots | 4 robots | 4 robots |"
     written = main(tmp_path, tmp_path / "figures", preset="cpu", log=lambda message: None)
-    assert tmp_path / "figures" / "before_after_full-rewards_v2_cpu-physicsv2.png" in written
+    for suffix in ("png", "md"):
+        assert tmp_path / "figures" / f"before_after_full-rewards_v2_cpu-physicsv2.{suffix}" in written
     logged = []
     main(tmp_path, tmp_path / "other", preset="cpu-physicsv2", log=logged.append)
     assert any(line.startswith("skipped before_after_full-rewards_v2_cpu-physicsv2.png: ") and "no complete episode "
