@@ -49,9 +49,11 @@ reproduce: $(STAMP)
 	$(MAKE) figures
 
 # PRESET given on the command line (make figures PRESET=cpu) or in the environment picks the preset to draw;
-# otherwise `repro figures` picks the largest preset with a complete episode.
+# otherwise `repro figures` picks the largest preset with a complete episode. REWARDS=v2 draws the runs on those
+# skill rewards under their experiments' names (make figures PRESET=cpu-physicsv2 REWARDS=v2 FIGURES=figures/v2).
 figures: $(STAMP)
-	$(BIN)/repro figures --results $(RESULTS) --out $(FIGURES) $(if $(filter file,$(origin PRESET)),,--preset $(PRESET))
+	$(BIN)/repro figures --results $(RESULTS) --out $(FIGURES) $(if $(filter file,$(origin PRESET)),,--preset $(PRESET)) \
+		$(if $(REWARDS),--rewards $(REWARDS))
 
 bench: $(STAMP)
 	$(BIN)/repro bench --json $(FIGURES)/bench.json

@@ -400,7 +400,7 @@ def cmd_figures(args) -> int:
         print(line.replace("pass preset= to draw those", "pass --preset NAME to draw those"), file=sys.stderr)
 
     written = draw_figures(Path(args.results), Path(args.out), preset=args.preset, log=log, seeds=args.seeds,
-                           force=args.force, workers=args.jobs)  # fmt: skip
+                           force=args.force, workers=args.jobs, rewards=args.rewards)  # fmt: skip
     for path in written:
         print(path)
     for document in documents.documents():  # README.md and docs/*.md show some of the tables: filled from them
@@ -562,6 +562,9 @@ def build_parser() -> argparse.ArgumentParser:
     figures.add_argument("--out", default="figures")
     figures.add_argument("--preset", help="draw this preset's runs (default: the largest preset with a complete "
                          "episode, e.g. cpu-episodes6)")  # fmt: skip
+    figures.add_argument("--rewards", choices=list(REWARD_VERSIONS), help="draw only the runs on these skill "
+                         "rewards, under their experiments' own names (full-rewards_v2 as full); default: the runs on "
+                         "other rewards are experiments of their own")  # fmt: skip
     figures.add_argument("--prune", action="store_true", help="remove figures the results no longer draw")
     figures.add_argument("--seeds", type=count(1), help="seeds per experiment the claims table waits for before a "
                          "verdict (default: the campaign's, as in reproduce)")  # fmt: skip

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from repro.experiments.registry import EXPERIMENTS, Experiment
 from repro.results import SKILL_ORDER
+from repro.rewards.skills import DEFAULT_REWARDS
 
 if TYPE_CHECKING:
     from repro.results import Results
@@ -35,13 +36,20 @@ def _switches(experiment: Experiment) -> tuple[bool, bool, bool]:
     return experiment.ego_centric, experiment.cpg, experiment.clamp
 
 
+def rewards_of(experiment: str) -> tuple[str, str]:
+    """(the experiment's registry name, its skill rewards' version), from the name `registry.with_rewards` gives:
+    `full-rewards_v2` -> (`full`, `v2`), `full` -> (`full`, the default version)."""
+    base, on_other_rewards, version = experiment.partition("-rewards_")
+    return (base, version) if on_other_rewards else (experiment, DEFAULT_REWARDS)
+
+
 def floor_experiment(experiment: str) -> str | None:
     """The untrained control a training figure draws as its floor: the one played in the experiment's environment
     (its ego-centric, CPG and clamp switches: `untrained-no-clamp` for `no-clamp`), else the one in the method's
     environment (`untrained`; also for a user's own experiment). None for an untrained control itself. A run on
     other skill rewards (`full-rewards_v2`, `registry.with_rewards`) is drawn over the control on the same rewards."""
-    base, on_other_rewards, version = experiment.partition("-rewards_")
-    if on_other_rewards:
+    base, version = rewards_of(experiment)
+    if version != DEFAULT_REWARDS:
         floor = floor_experiment(base)
         return None if floor is None else f"{floor}-rewards_{version}"
     if experiment in UNTRAINED_EXPERIMENTS:
@@ -129,5 +137,6 @@ __all__ = [
     "UNTRAINED_EXPERIMENTS",
     "drawable_preset",
     "floor_experiment",
+    "rewards_of",
     "stale_figures",
 ]

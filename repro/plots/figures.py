@@ -34,6 +34,7 @@ from repro.plots import (
     UNTRAINED_EXPERIMENTS,
     drawable_preset,
     floor_experiment,
+    rewards_of,
     stats,
 )
 from repro.plots.claims import claims_markdown
@@ -942,6 +943,32 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
             *structure_jobs(), *tables, *[j for j in forks if not j.is_figure]]
 
 
+def on_rewards(results: Results, digests: Mapping[RunKey, str], version: str) -> tuple[Results, dict[RunKey, str]]:
+    """The runs on skill rewards `version` alone, under their experiments' registry names (`full-rewards_v2` as
+    `full`), and their digests under the same keys: a campaign on other rewards drawn as the first campaign is, its
+    floors, ablations and claims found by name. Figure titles name the version (`stats.scale_label`)."""
+    names = {key.experiment: rewards_of(key.experiment)[0] for key in results.runs
+             if rewards_of(key.experiment)[1] == version}  # fmt: skip
+    if not names:
+        found = sorted({rewards_of(k.experiment)[1] for k in results.runs})
+        raise ResultsError(f"{results.root}: no runs on rewards {version!r}; versions with runs: {found}")
+
+    def renamed(frame: pd.DataFrame) -> pd.DataFrame:
+        experiments = frame["experiment"].astype(str)
+        kept = frame.loc[experiments.isin(list(names))].copy()
+        kept["experiment"] = experiments[experiments.isin(list(names))].map(names)
+        return kept.reset_index(drop=True)
+
+    def key(old: RunKey) -> RunKey:
+        return RunKey(names[old.experiment], old.preset, old.seed)
+
+    runs = {key(k): v for k, v in results.runs.items() if k.experiment in names}
+    legacy = frozenset(key(k) for k in results.legacy_runs if k.experiment in names)
+    view = Results(renamed(results.episodes), renamed(results.epochs), runs, results.root,
+                   renamed(results.diagnostics), legacy, renamed(results.poses))  # fmt: skip
+    return categorical(view), {key(k): d for k, d in digests.items() if k.experiment in names}
+
+
 def main(
     results_dir: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -952,6 +979,7 @@ def main(
     results: Results | None = None,
     force: bool = False,
     workers: int = 1,
+    rewards: str | None = None,
 ) -> list[Path]:
     """Draw every figure there is data for, from `results_dir` into `out_dir`, skipping those already drawn from
     the same inputs.
@@ -972,6 +1000,8 @@ def main(
         results: `results_dir` already loaded (so a caller that loaded it does not load it twice).
         force: Draw everything, whatever was drawn before.
         workers: Processes to draw in (figures are independent; forked, they share the loaded rows).
+        rewards: Draw only the runs on these skill rewards, under their registry names (`on_rewards`); None: the
+            runs on the default rewards, and those on others as experiments of their own.
 
     Returns:
         The files of the pass, drawn or already up to date, and the gallery.
@@ -982,7 +1012,7 @@ def main(
     log = log or (lambda message: print(message, file=sys.stderr))
     out = Path(out_dir)
     digests, code = run_digests(results_dir), code_digest()
-    whole = pass_digest(digests, code, f"preset={preset} seeds={seeds}")
+    whole = pass_digest(digests, code, f"preset={preset} seeds={seeds}" + (f" rewards={rewards}" if rewards else ""))
     manifest = read_manifest(out)
     before = manifest["files"]
     if not force and manifest.get("pass") == whole and before and all((out / name).exists() for name in before):
@@ -992,6 +1022,8 @@ def main(
                                 manifest.get("title", ""))  # fmt: skip
         return [*(out / name for name in before), gallery]
     everything = categorical(results if results is not None else load_results(results_dir))
+    if rewards is not None:
+        everything, digests = on_rewards(everything, digests, rewards)
     chosen = choose_preset(everything, preset or drawable_preset(everything))
     others = sorted(set(everything.presets()) - {chosen})
     if others:
@@ -1008,7 +1040,7 @@ def main(
     if unchanged:
         log(f"not redrawn, their inputs unchanged (--force redraws them): {', '.join(j.name for j in unchanged)}")
     done = [j for j in jobs if not skipped.get(j.name)]
-    title = f"preset {chosen}"
+    title = f"preset {chosen}" + (f", rewards {rewards}" if rewards else "")
     write_manifest(out, whole, [(j, wanted[j.name]) for j in done], title)
     legacy = everything.select(preset=chosen).legacy_runs
     if legacy:
@@ -1106,6 +1138,7 @@ __all__: Sequence[str] = [
     "against_full_figure",
     "before_after_figure",
     "before_after_markdown",
+    "on_rewards",
     "choose_preset",
     "deployment_figure",
     "diagnostics_figure",

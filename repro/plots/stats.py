@@ -15,6 +15,7 @@ import pandas as pd
 
 from repro.plots import floor_experiment
 from repro.results import POSE_ORDER, QUARTILES, SKILL_ORDER, Results, RunKey, checkpoint_episode
+from repro.rewards.skills import DEFAULT_REWARDS
 
 # A skill counts as acquired in an episode when at least this fraction of robots passed it (the median robot).
 MEDIAN_ROBOT_FRACTION = 0.5
@@ -330,11 +331,17 @@ def with_episodes(results: Results) -> dict[RunKey, dict[str, Any]]:
     return {key: meta for key, meta in results.runs.items() if (key.experiment, key.preset, key.seed) in recorded}
 
 
+def skill_rewards(meta: Mapping[str, Any]) -> str:
+    """The skill rewards' version a run trained on, from its run.json (a run recorded before versions: the default)."""
+    reward = meta.get("config", {}).get("experiment", {}).get("reward")
+    return reward.get("rewards", DEFAULT_REWARDS) if isinstance(reward, Mapping) else DEFAULT_REWARDS
+
+
 def scale_label(runs: Mapping[RunKey, Mapping[str, Any]]) -> str:
     """One line stating preset, robots and seeds of some runs, e.g. `preset cpu, 64 robots, seed 0`.
 
     Presets other than `paper` are marked as such, so no figure passes for a paper-scale result; unfinished
-    runs are marked too.
+    runs are marked too, and skill rewards other than the default are named.
     """
     if not runs:
         return "no runs"
@@ -342,10 +349,12 @@ def scale_label(runs: Mapping[RunKey, Mapping[str, Any]]) -> str:
     robots = sorted({int(m["num_robots"]) for m in runs.values()})
     seeds = sorted({k.seed for k in runs})
     models = sorted({m.get("robot", LEGACY_ROBOT) for m in runs.values()})
+    rewards = sorted({skill_rewards(m) for m in runs.values()})
     parts = [
         "preset " + "/".join(presets),
         "/".join(str(r) for r in robots) + (" robot" if robots == [1] else " robots") + " " + "/".join(models),
         ("seed " if len(seeds) == 1 else "seeds ") + ",".join(str(s) for s in seeds),
+        *(["rewards " + "/".join(rewards)] if rewards != [DEFAULT_REWARDS] else []),
     ]
     label = ", ".join(parts)
     if presets != ["paper"]:

@@ -96,11 +96,12 @@ def fake_run(writer: RunWriter, rng: np.random.Generator, episodes: int, robots:
 
 
 def write_level_run(root, experiment: str, preset: str, episodes, reward, seed: int = 0, robots: int = 4,
-                    spread: float = 0.0, passing_robots: int = 0, forked_from=None) -> None:  # fmt: skip
+                    spread: float = 0.0, passing_robots: int = 0, forked_from=None, config=None) -> None:  # fmt: skip
     """A run whose robot r reaches `reward(episode) + spread * r` in every skill; the first `passing_robots` pass
-    roll-over (at step 10), no other skill."""
+    roll-over (at step 10), no other skill. `config`: run.json's (default empty)."""
     writer = RunWriter(root, experiment, preset, seed)
-    meta = {"status": "running", "num_robots": robots, "episodes": len(episodes), "config": {}, "git_commit": None,
+    meta = {"status": "running", "num_robots": robots, "episodes": len(episodes), "config": config or {},
+            "git_commit": None,
             "versions": {}, "machine": "test", "wall_time": None, "steps_per_second": None}  # fmt: skip
     if forked_from:
         meta["forked_from"] = forked_from

@@ -114,3 +114,22 @@ def test_a_run_on_other_rewards_and_preset_is_drawn_before_and_after_against_ful
     main(tmp_path, tmp_path / "other", preset="cpu-physicsv2", log=logged.append)
     assert any(line.startswith("skipped before_after_full-rewards_v2_cpu-physicsv2.png: ") and "no complete episode "
                "of 'full' at preset 'cpu-physicsv2'" in line for line in logged)  # fmt: skip
+
+
+def test_runs_on_other_rewards_are_drawn_under_their_registry_names_with_the_version_in_the_titles(tmp_path):
+    """`repro figures --rewards v2` draws `full-rewards_v2` as `full` beside `untrained-rewards_v2` as its floor,
+    leaves the runs on other rewards out, and names the version; a version with no runs is refused, naming those
+    there are."""
+    v2 = {"experiment": {"reward": {"name": "graph", "rewards": "v2"}}}
+    write_run(tmp_path, "full", range(2), lambda e: 0.1)
+    write_level_run(tmp_path, "full-rewards_v2", "cpu", range(2), lambda e: 0.9, passing_robots=4, config=v2)
+    write_level_run(tmp_path, "untrained-rewards_v2", "cpu", range(1), lambda e: 0.1, config=v2)
+    out = tmp_path / "figures"
+    written = {p.name for p in main(tmp_path, out, preset="cpu", log=lambda message: None, rewards="v2")}
+    assert {"training_full.png", "skill_acquisition.md"} <= written and "training_full-rewards_v2.png" not in written
+    table = (out / "skill_acquisition.md").read_text()
+    assert "| skill | paper (full) | full | untrained |" in table and "rewards v2" in table
+    assert "| roll over | 2 | 1 | never |" in table  # the v2 run's 4 robots; the v1 full (never) is left out
+    assert "rewards v2" in (out / "README.md").read_text()
+    with pytest.raises(ResultsError, match=r"no runs on rewards 'v3'; versions with runs: \['v1', 'v2'\]"):
+        main(tmp_path, tmp_path / "other", preset="cpu", log=lambda message: None, rewards="v3")
