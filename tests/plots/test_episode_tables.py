@@ -6,11 +6,13 @@ import pytest
 from results_fixture import write_level_run
 from test_figures import lines_by_gid
 
+from repro.plots.drawing import categorical
 from repro.plots.episodes import episode_table_markdown
 from repro.plots.figures import (
     against_full_figure,
     before_after_figure,
     before_after_markdown,
+    figure_jobs,
     main,
     skill_acquisition_markdown,
 )
@@ -107,13 +109,11 @@ def test_a_run_on_other_rewards_and_preset_is_drawn_before_and_after_against_ful
     assert rows["| kneel"] == "| kneel | 4 | never | never | never | never |"
     assert rows["| episodes recorded"] == "| episodes recorded | 53 | 2 | 1 | 3 | 1 |"
     assert rows["| robots"] == "| robots | not stated | 8 robots (2 seeds) | 4 robots | 4 robots | 4 robots |"
-    written = main(tmp_path, tmp_path / "figures", preset="cpu", log=lambda message: None)
-    for suffix in ("png", "md"):
-        assert tmp_path / "figures" / f"before_after_full-rewards_v2_cpu-physicsv2.{suffix}" in written
-    logged = []
-    main(tmp_path, tmp_path / "other", preset="cpu-physicsv2", log=logged.append)
-    assert any(line.startswith("skipped before_after_full-rewards_v2_cpu-physicsv2.png: ") and "no complete episode "
-               "of 'full' at preset 'cpu-physicsv2'" in line for line in logged)  # fmt: skip
+    results = categorical(load_results(tmp_path))
+    names = {job.name for job in figure_jobs(results, "cpu")}
+    assert {"before_after_full-rewards_v2_cpu-physicsv2.png", "before_after_full-rewards_v2_cpu-physicsv2.md"} <= names
+    with pytest.raises(ResultsError, match="no complete episode of 'full' at preset 'cpu-physicsv2'"):
+        before_after_figure(results, ("full", "cpu-physicsv2"), ("full-rewards_v2", "cpu-physicsv2"))
 
 
 def test_runs_on_other_rewards_are_drawn_under_their_registry_names_with_the_version_in_the_titles(tmp_path):
