@@ -482,6 +482,19 @@ def cmd_ladder(args) -> int:
     return 0
 
 
+def cmd_migrate(args) -> int:
+    from repro.experiments.migration import migrate
+
+    moves = migrate(args.results, dry_run=args.dry_run)
+    root = Path(args.results)
+    for folder, target in moves:
+        print(f"{folder.relative_to(root)} -> {target.relative_to(root)}")
+    done = "would be renamed" if args.dry_run else "renamed"
+    print(f"repro migrate: {len(moves)} run(s) {done} under {root}" if moves else
+          f"repro migrate: every run under {root} has today's name")  # fmt: skip
+    return 0
+
+
 def cmd_bench(args) -> int:
     if args.robots is not None and args.robots < args.workers:
         raise UsageError(f"--robots ({args.robots}) must be at least --workers ({args.workers})")
@@ -608,6 +621,12 @@ def build_parser() -> argparse.ArgumentParser:
     ladder.add_argument("--check", action="store_true", help="exit status 1 when graph's ladder does not rise at "
                         "every step at every margin, or a look-alike pays as much as its stage")  # fmt: skip
     ladder.set_defaults(func=cmd_ladder)
+
+    migrating = commands.add_parser("migrate", help="rename runs made under earlier defaults (physics, skill rewards) "
+                                    "to the names today's defaults give them")  # fmt: skip
+    migrating.add_argument("--results", default=DEFAULT_RESULTS)
+    migrating.add_argument("--dry-run", action="store_true", help="list the renames and make none")
+    migrating.set_defaults(func=cmd_migrate)
 
     timing = commands.add_parser("bench", help="simulation throughput vs the naive PyBullet baseline, one run",
                                  description=bench.__doc__.split("\n\n")[0])  # fmt: skip

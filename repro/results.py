@@ -81,6 +81,9 @@ EPOCH_KEY = ("episode", "epoch", "skill")
 DIAGNOSTIC_KEY = ("update",)
 POSE_KEY = ("checkpoint", "actions", "robot_seed", "pose")
 
+# run.json's list of the `<experiment>/<preset>` names a run had before `repro migrate` renamed it: its CSV rows keep
+# the name they were written under and load as the run's own.
+FORMER_NAMES = "former_names"
 RUN_STATUSES = ("running", "finished", "failed", "interrupted")  # interrupted: stopped by SIGINT/SIGTERM
 # Keys every run.json carries; values may be null while unknown (e.g. wall_time of a run that just started).
 RUN_KEYS = (
@@ -417,7 +420,7 @@ def record_poses(run_folder: str | os.PathLike, rows: pd.DataFrame | Sequence[Ma
     if len(inspections) != 1:
         raise ResultsError(f"{path}: one inspection (one checkpoint and actions) at a time, got {len(inspections)}")
     checkpoint, actions = inspections.iloc[0]
-    earlier = _read_table(path, POSE_COLUMNS, drop_partial_tail=False)
+    earlier = _under_current_name(_read_table(path, POSE_COLUMNS, drop_partial_tail=False), key, read_run(run_folder))
     kept = earlier[(earlier["checkpoint"] != checkpoint) | (earlier["actions"] != actions)]
     combined = pd.concat([kept, frame], ignore_index=True) if not kept.empty else frame
     _check_unique(combined, POSE_KEY, path)
@@ -471,6 +474,9 @@ def validate_run(meta: Any, source: str | os.PathLike, expected: RunKey | None =
         value = meta[name]
         if value is not None and (not isinstance(value, int | float) or isinstance(value, bool) or value < 0):
             raise ResultsError(f"{source}: {name} must be a non-negative number or null, got {value!r}")
+    former = meta.get(FORMER_NAMES, [])
+    if not isinstance(former, list) or not all(isinstance(n, str) and n.count("/") == 1 for n in former):
+        raise ResultsError(f"{source}: {FORMER_NAMES} must be a list of '<experiment>/<preset>' names, got {former!r}")
     if expected is not None:
         for name in ("experiment", "preset", "seed"):
             if meta[name] != getattr(expected, name):
@@ -512,6 +518,7 @@ def load_run_folder(
         (POSES_FILE, POSE_COLUMNS, POSE_KEY),
     ):
         frame = _read_table(run_folder / name, columns, drop_partial_tail=running, optional=_optional(columns))
+        frame = _under_current_name(frame, key, meta)
         _check_identity(frame, key, run_folder / name)
         _check_unique(frame, unique, run_folder / name)
         tables[name] = frame
@@ -772,6 +779,18 @@ def _check_passes(frame: pd.DataFrame, path: Path, first_line: int | None) -> No
             f"{path}: {where}: passed is {bool(frame['passed'].iloc[row])} but first_pass_step is "
             f"{frame['first_pass_step'].iloc[row]!r}; a skill has a first pass step exactly when it passed"
         )
+
+
+def _under_current_name(frame: pd.DataFrame, key: RunKey, meta: Mapping[str, Any]) -> pd.DataFrame:
+    """The rows with a former name of the run (`FORMER_NAMES`) given its current one; other rows untouched."""
+    former = {tuple(name.split("/")) for name in meta.get(FORMER_NAMES, [])}
+    if frame.empty or not former:
+        return frame
+    renamed = pd.Series(list(zip(frame["experiment"], frame["preset"], strict=True)), index=frame.index).isin(former)
+    if renamed.any():
+        frame = frame.copy()
+        frame.loc[renamed, "experiment"], frame.loc[renamed, "preset"] = key.experiment, key.preset
+    return frame
 
 
 def _check_identity(frame: pd.DataFrame, key: RunKey, path: Path) -> None:

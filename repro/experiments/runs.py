@@ -32,6 +32,8 @@ ADDED_FIELDS: dict[str, Any] = {
     "preset.physics": "v1", "env.simulation.limit_margin": 0.0, "env.simulation.end_stop": False,
 }  # fmt: skip
 CODE_PREFIX = "code."
+# Defaults that have moved between campaigns, which `repro migrate` (repro.experiments.migration) puts in run names.
+MOVED_DEFAULTS = ("preset.physics:", "reward.rewards:")
 
 
 # --- the lock ---------------------------------------------------------------------------------------------------
@@ -334,7 +336,9 @@ def check_same_config(meta: Mapping[str, Any], requested: Mapping[str, Any], fol
     if blocking:
         what = "was started" if resuming else "finished"
         hint = ("use the same settings, another --results folder, or remove the folder to start over"
-                + ("; --allow-code-change resumes across code versions" if code and resuming else ""))  # fmt: skip
+                + ("; --allow-code-change resumes across code versions" if code and resuming else "")
+                + ("; a run made before that default changed gets its own name from `repro migrate`"
+                   if any(d.startswith(MOVED_DEFAULTS) for d in blocking) else ""))  # fmt: skip
         raise ConfigMismatchError(f"{folder} {what} with a different configuration ({'; '.join(blocking)}): {hint}")
     return code
 
