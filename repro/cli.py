@@ -468,15 +468,25 @@ def cmd_inspect(args) -> int:
 def cmd_ladder(args) -> int:
     """The ladder tables (`repro.rewards.ladder.report`); with --check, exit status 1 when graph's ladder breaks."""
     from repro.rewards.canonical import ROBOTS as CANONICAL_ROBOTS
-    from repro.rewards.ladder import failures, report, structure_of
+    from repro.rewards.ladder import LADDER_STRUCTURES, failures, report, structure_of
 
-    versions = args.rewards or list(REWARD_VERSIONS)
+    checked = "graph"
+    if args.reward_graph:
+        from repro.rewards.structures import load_structure
+
+        try:
+            checked = load_structure(args.reward_graph)
+        except ValueError as error:  # names the file and the problem
+            raise ReproError(str(error)) from None
+    versions = args.rewards or ([checked.rewards] if args.reward_graph else list(REWARD_VERSIONS))
     robots = args.robot or list(CANONICAL_ROBOTS)
-    print(report(versions, robots), end="")
+    structures = (*LADDER_STRUCTURES, checked) if args.reward_graph else LADDER_STRUCTURES
+    print(report(versions, robots, structures, checked), end="")
     broken = [f"{version} on {robot}, {line}" for version in versions for robot in robots
-              for line in failures(structure_of("graph", version), robot)]  # fmt: skip
+              for line in failures(structure_of(checked, version), robot)]  # fmt: skip
     if args.check and broken:
-        print(f"repro ladder: graph's ladder breaks in {len(broken)} place(s):\n  " + "\n  ".join(broken),
+        name = checked.name if args.reward_graph else checked
+        print(f"repro ladder: {name}'s ladder breaks in {len(broken)} place(s):\n  " + "\n  ".join(broken),
               file=sys.stderr)  # fmt: skip
         return 1
     return 0
@@ -618,7 +628,9 @@ def build_parser() -> argparse.ArgumentParser:
     ladder.add_argument("--rewards", action="append", choices=list(REWARD_VERSIONS),
                         help="skill rewards' version to show (default: every one); repeatable")  # fmt: skip
     ladder.add_argument("--robot", action="append", choices=sorted(ROBOTS), help="robot model (default: both)")
-    ladder.add_argument("--check", action="store_true", help="exit status 1 when graph's ladder does not rise at "
+    ladder.add_argument("--reward-graph", metavar="JSON", help="check this reward-graph file instead of graph (its own "
+                        "skill rewards unless --rewards), shown beside the registered structures")  # fmt: skip
+    ladder.add_argument("--check", action="store_true", help="exit status 1 when the checked ladder does not rise at "
                         "every step at every margin, or a look-alike pays as much as its stage")  # fmt: skip
     ladder.set_defaults(func=cmd_ladder)
 

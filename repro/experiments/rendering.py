@@ -58,10 +58,9 @@ def _experiment(name: str, fields: dict[str, Any]) -> Experiment:
     values["tags"] = tuple(values.get("tags", ()))
     reward = values.get("reward")
     if isinstance(reward, dict):
+        options = {key: reward.get(key, ADDED_FIELDS[f"reward.{key}"]) for key in ("rewards", "gate", "root_weight")}
         values["reward"] = RewardStructure(reward["name"], tuple(reward["roots"]),
-                                           tuple(Edge(**edge) for edge in reward["edges"]),
-                                           rewards=reward.get("rewards", ADDED_FIELDS["reward.rewards"]),
-                                           gate=reward.get("gate", ADDED_FIELDS["reward.gate"]))  # fmt: skip
+                                           tuple(Edge(**edge) for edge in reward["edges"]), **options)  # fmt: skip
     return Experiment(**values)
 
 

@@ -29,7 +29,8 @@ RUNTIME_FIELDS = ("preset.name", "preset.num_workers")
 # field matches a request at that value (and only at it), so a new option leaves earlier runs resumable.
 ADDED_FIELDS: dict[str, Any] = {
     "preset.root_height": False, "env.root_height": False, "reward.rewards": "v1", "reward.gate": "paper",
-    "preset.physics": "v1", "env.simulation.limit_margin": 0.0, "env.simulation.end_stop": False,
+    "reward.root_weight": 1.0, "preset.physics": "v1", "env.simulation.limit_margin": 0.0,
+    "env.simulation.end_stop": False,
 }  # fmt: skip
 CODE_PREFIX = "code."
 # Defaults that have moved between campaigns, which `repro migrate` (repro.experiments.migration) puts in run names.
@@ -242,8 +243,9 @@ def _jsonable(value: Any) -> Any:
 
 
 def _reward_fields(reward: Any) -> dict[str, Any]:
-    """A reward structure as named fields: its name, roots, skill rewards' version, gate and every edge's passing
-    score (an older run.json's structure, without a version or gate, has v1's and the paper's)."""
+    """A reward structure as named fields: its name, roots, skill rewards' version, gate, root weight and every
+    edge's passing score (an older run.json's structure, without a version, gate or root weight, has v1's, the
+    paper's and 1)."""
     if isinstance(reward, str):
         try:
             reward = get_structure(reward)
@@ -254,12 +256,15 @@ def _reward_fields(reward: Any) -> dict[str, Any]:
         edges = [(e["parent"], e["child"], e["passing_score"]) for e in edges]
         rewards = reward.get("rewards", ADDED_FIELDS["reward.rewards"])
         gate = reward.get("gate", ADDED_FIELDS["reward.gate"])
+        root_weight = reward.get("root_weight", ADDED_FIELDS["reward.root_weight"])
     elif hasattr(reward, "edges"):
         roots, name, rewards, gate = reward.roots, reward.name, reward.rewards, reward.gate
+        root_weight = reward.root_weight
         edges = [(e.parent, e.child, e.passing_score) for e in reward.edges]
     else:
         return {"reward.name": getattr(reward, "__name__", repr(reward))}
-    fields = {"reward.name": name, "reward.roots": sorted(roots), "reward.rewards": rewards, "reward.gate": gate}
+    fields = {"reward.name": name, "reward.roots": sorted(roots), "reward.rewards": rewards, "reward.gate": gate,
+              "reward.root_weight": float(root_weight)}  # fmt: skip
     fields.update({f"reward.edges.{parent}->{child}": float(score) for parent, child, score in edges})
     return fields
 

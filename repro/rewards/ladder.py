@@ -166,9 +166,10 @@ class Ladder:
         return out
 
 
-def structure_of(name: str, version: str) -> RewardStructure:
-    """The registered structure `name` paying reward version `version`."""
-    return dataclasses.replace(get_structure(name), rewards=version)
+def structure_of(name: str | RewardStructure, version: str) -> RewardStructure:
+    """The registered structure `name` (or the structure itself, say a reward-graph file's) paying reward version
+    `version`."""
+    return dataclasses.replace(name if isinstance(name, RewardStructure) else get_structure(name), rewards=version)
 
 
 def failures(structure: RewardStructure, robot: str, margins=MARGINS) -> list[str]:
@@ -182,9 +183,11 @@ def _cells(values, digits: int) -> str:
 
 
 def report(versions=tuple(REWARD_VERSIONS), robots=canonical.ROBOTS, structures=LADDER_STRUCTURES,
-           checked: str = "graph") -> str:  # fmt: skip
+           checked: str | RewardStructure = "graph") -> str:  # fmt: skip
     """`repro ladder`'s Markdown: per robot model and reward version, every structure's totals along the path and
-    at the look-alikes at each margin; then the `checked` structure's steps and look-alikes with the check's verdict."""
+    at the look-alikes at each margin; then the `checked` structure's steps and look-alikes with the check's verdict.
+    A structure is a registered name or a `RewardStructure` (a reward-graph file's)."""
+    label = checked.name if isinstance(checked, RewardStructure) else checked
     poses = [*canonical.STAGES, *canonical.LOOK_ALIKES]
     out = []
     for robot in robots:
@@ -199,17 +202,18 @@ def report(versions=tuple(REWARD_VERSIONS), robots=canonical.ROBOTS, structures=
                 ladder = Ladder(structure_of(name, version), robot)
                 for margin in MARGINS:
                     row = ladder.table_row(margin)
-                    out.append(f"| {name} | {margin_label(margin)} | {_cells((row[p] for p in poses), 2)} |")
+                    cells = _cells((row[p] for p in poses), 2)
+                    out.append(f"| {ladder.structure.name} | {margin_label(margin)} | {cells} |")
             ladder = Ladder(structure_of(checked, version), robot)
             required = ", ".join(f"{ladder.required_rise(m):.3f} at {margin_label(m)}" for m in MARGINS)
-            out += ["", f"`{checked}`: the rise of each step (required: {required}; a failing step is in bold)", "",
+            out += ["", f"`{label}`: the rise of each step (required: {required}; a failing step is in bold)", "",
                     "| route | step | " + " | ".join(margin_label(m) for m in MARGINS) + " |",
                     "|---|---|" + "---|" * len(MARGINS)]  # fmt: skip
             steps = [ladder.steps(m) for m in MARGINS]
             for k, first in enumerate(steps[0]):
                 cells = [f"{s[k].rise:+.3f}" if s[k].ok else f"**{s[k].rise:+.3f}**" for s in steps]
                 out.append(f"| {first.route} | {LABELS[first.lower]} -> {LABELS[first.upper]} | {' | '.join(cells)} |")
-            out += ["", f"`{checked}`: each look-alike's total minus the stage it imitates (must be below 0; a failing "
+            out += ["", f"`{label}`: each look-alike's total minus the stage it imitates (must be below 0; a failing "
                     "one is in bold)", "", "| look-alike | " + " | ".join(margin_label(m) for m in MARGINS) + " |",
                     "|---|" + "---|" * len(MARGINS)]  # fmt: skip
             gaps = [ladder.look_alikes(m) for m in MARGINS]
@@ -225,5 +229,5 @@ def report(versions=tuple(REWARD_VERSIONS), robots=canonical.ROBOTS, structures=
             broken = failures(structure_of(checked, version), robot)
             verdict = "rises at every step at every margin, and no look-alike pays as much as its stage" if not broken \
                 else f"breaks in {len(broken)} place(s)"  # fmt: skip
-            out += ["", f"**{checked} under rewards {version} on {robot}: {verdict}.**", ""]
+            out += ["", f"**{label} under rewards {version} on {robot}: {verdict}.**", ""]
     return "\n".join(out).rstrip() + "\n"

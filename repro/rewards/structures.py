@@ -7,9 +7,11 @@ score PS_ij, per robot,
 
 updated with this step's R_i before the total is taken, and
 
-    R_t = sum over edges of A_ij * R_j  +  sum over root skills of R_root.
+    R_t = sum over edges of A_ij * R_j  +  sum over root skills of w * R_root.
 
-The root skills (the first stage, with nothing to unlock them) are active from the first step. `A_ij` can grow
+The root skills (the first stage, with nothing to unlock them) are active from the first step. The paper's total has
+no root term (with every A_ij at 0 it would pay nothing), so how the root is paid is ours: at weight w, the structure's
+`root_weight`, 1 unless told. `A_ij` can grow
 only after R_i has passed PS_ij, and never exceeds 1 - PS_ij; it keeps the best margin by which the parent passed
 within the episode, so the child's reward stays available while the robot practises it, and a better parent
 performance makes the child worth more. As the formula is written, an edge follows its parent's raw reward whether
@@ -81,6 +83,7 @@ class RewardStructure:
     edges: tuple[Edge, ...] = ()
     rewards: str = DEFAULT_REWARDS  # the skill rewards' version (`repro.rewards.skills.REWARD_VERSIONS`)
     gate: str = "paper"  # `GATES`
+    root_weight: float = 1.0  # w, each root skill's weight in the total
 
     def __post_init__(self):
         object.__setattr__(self, "roots", tuple(self.roots))
@@ -92,6 +95,9 @@ class RewardStructure:
             raise ValueError(f"{where}: {error}") from None
         if self.gate not in GATES:
             raise ValueError(f"{where}: unknown gate {self.gate!r}; valid: {', '.join(GATES)}")
+        weight = self.root_weight
+        if isinstance(weight, bool) or not isinstance(weight, Real) or not 0.0 < weight <= 1.0:
+            raise ValueError(f"{where}: root_weight {weight!r} must be in (0, 1]")
         if not self.roots:
             raise ValueError(f"{where} has no root skill; at least one skill must be active from the first step")
         for skill in self.roots + tuple(s for e in self.edges for s in (e.parent, e.child)):
@@ -247,7 +253,8 @@ def get_structure(name: str) -> RewardStructure:
 
 def load_structure(path) -> RewardStructure:
     """A structure from a JSON file: {"name": ..., "roots": [...], "edges": [[parent, child, passing_score], ...]},
-    optionally with "rewards" (the skill rewards' version, default v1) and "gate" ("paper" or "normalized").
+    optionally with "rewards" (the skill rewards' version, default v1), "gate" ("paper" or "normalized") and
+    "root_weight" (the root skills' weight in the total, in (0, 1], default 1).
 
     An edge may leave out its passing score (the parent's `PASSING_SCORES` entry is used) or be an object with
     "parent", "child" and "passing_score". Raises ValueError naming the file and the problem.
@@ -259,11 +266,11 @@ def load_structure(path) -> RewardStructure:
         raise ValueError(f"{path}: cannot read the reward graph: {error}") from None
     except json.JSONDecodeError as error:
         raise ValueError(f"{path}: not valid JSON: {error}") from None
-    expected = {"name", "roots", "edges", "rewards", "gate"}
+    expected = {"name", "roots", "edges", "rewards", "gate", "root_weight"}
     if not isinstance(data, dict) or not {"name", "roots"} <= set(data) or set(data) - expected:
         found = sorted(data) if isinstance(data, dict) else type(data).__name__
         raise ValueError(f"{path}: a reward graph is an object with keys name, roots, edges (and optionally rewards, "
-                         f"gate); found {found}")  # fmt: skip
+                         f"gate, root_weight); found {found}")  # fmt: skip
     edges = []
     for k, item in enumerate(data.get("edges", [])):
         if isinstance(item, dict):
@@ -274,7 +281,7 @@ def load_structure(path) -> RewardStructure:
         score = item[2] if len(item) == 3 and item[2] is not None else PASSING_SCORES.get(parent, float("nan"))
         edges.append(Edge(parent, child, score))
     try:
-        options = {key: data[key] for key in ("rewards", "gate") if key in data}
+        options = {key: data[key] for key in ("rewards", "gate", "root_weight") if key in data}
         return RewardStructure(str(data["name"]), tuple(data["roots"]), tuple(edges), **options)
     except (ValueError, TypeError) as error:
         raise ValueError(f"{path}: {error}") from None
@@ -347,9 +354,10 @@ class RewardEvaluator:
 
 def reward_terms(structure: RewardStructure, rewards: dict[str, np.ndarray], achievement: np.ndarray
                  ) -> dict[str, np.ndarray]:  # fmt: skip
-    """The terms of the total: each root skill's reward, then each edge's A_ij * R_j (`achievement` (E, N) in the
-    order of `structure.edges`); the total is their sum, added in this order."""
-    terms = {root: rewards[root] for root in structure.roots}
+    """The terms of the total: each root skill's reward times the root weight, then each edge's A_ij * R_j
+    (`achievement` (E, N) in the order of `structure.edges`); the total is their sum, added in this order."""
+    weight = structure.root_weight
+    terms = {root: rewards[root] if weight == 1.0 else weight * rewards[root] for root in structure.roots}
     for k, edge in enumerate(structure.edges):
         terms[edge.name] = achievement[k] * rewards[edge.child]
     return terms

@@ -45,8 +45,9 @@ def test_malformed_graph_is_refused_naming_the_file_and_problem(tmp_path, data, 
 
 
 def test_cli_trains_a_custom_graph_and_refuses_a_bad_one(tmp_path):
-    """`repro run full --reward-graph FILE` trains at smoke into its own experiment folder; a bad file exits 1."""
-    good = write(tmp_path, {"name": "squat_first", "roots": ["roll_over"],
+    """`repro run full --reward-graph FILE` trains at smoke into its own experiment folder, its root weight in the
+    fingerprint; a bad file exits 1."""
+    good = write(tmp_path, {"name": "squat_first", "roots": ["roll_over"], "root_weight": 0.5,
                             "edges": [["roll_over", "crouch"], ["crouch", "stand"], ["stand", "walk"]]})  # fmt: skip
     base = [sys.executable, "-m", "repro.cli", "run", "full", "--preset", "smoke", "--episodes", "1", "--quiet",
             "--results"]  # fmt: skip
@@ -58,6 +59,7 @@ def test_cli_trains_a_custom_graph_and_refuses_a_bad_one(tmp_path):
     assert results.experiments == ("full-squat_first",)
     run = next(iter(results.runs.values()))
     assert run["config"]["experiment"]["reward"]["name"] == "squat_first"
+    assert run["config"]["experiment"]["reward"]["root_weight"] == run["fingerprint"]["reward.root_weight"] == 0.5
     bad = write(tmp_path, "{not json", "bad.json")
     refused = subprocess.run([*base, str(tmp_path / "other"), "--reward-graph", str(bad)],
                              capture_output=True, text=True, timeout=120)  # fmt: skip

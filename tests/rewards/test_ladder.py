@@ -103,3 +103,19 @@ def test_repro_ladder_checks(capsys):
 def test_the_doc_holds_todays_ladder():
     """docs/reward-ladder.md shows `repro ladder`'s output as the code computes it today (rerun it after a change)."""
     assert report() in DOC.read_text()
+
+
+def test_repro_ladder_checks_a_reward_graph_file(capsys, tmp_path):
+    """`repro ladder --reward-graph FILE --check` checks the file's structure on its own skill rewards, beside the
+    registered ones; a file whose ladder breaks exits 1 naming it, a malformed one names the file."""
+    graph = Path(__file__).resolve().parents[2] / "reward_graphs" / "graph_root_weight02.json"
+    assert main(["ladder", "--reward-graph", str(graph), "--robot", "icub-v3", "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "### icub-v3, rewards v2" in out and "| graph_root_weight02 | PS + 0.03 | 0.02 | 0.21 |" in out
+    assert "**graph_root_weight02 under rewards v2 on icub-v3: rises at every step" in out
+    assert main(["ladder", "--reward-graph", str(graph), "--rewards", "v1", "--robot", "icub-v3", "--check"]) == 1
+    assert "graph_root_weight02's ladder breaks in" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["ladder", "--reward-graph", str(bad)]) == 1
+    assert f"{bad}: not valid JSON" in capsys.readouterr().err

@@ -354,3 +354,31 @@ def test_the_committed_normalized_gate_graph_is_the_paper_graph_but_for_its_gate
     assert loaded.gate == "normalized" and loaded.rewards == paper.rewards
     assert (loaded.roots, loaded.edges) == (paper.roots, paper.edges)
     assert loaded.name not in STRUCTURES
+
+
+def test_the_root_is_paid_at_the_structures_root_weight():
+    """total = w * R_root + sum A_ij R_j; w is 1 unless told, and outside (0, 1] it is refused naming it."""
+    edge = Edge("roll_over", "kneel", 0.8)
+    rewards = {"roll_over": np.array([1.0, 0.5]), "kneel": np.array([0.6, 0.6])}
+    full, _ = make_reward(RewardStructure("w1", ("roll_over",), (edge,))).evaluate(rewards)
+    light, info = make_reward(RewardStructure("w", ("roll_over",), (edge,), root_weight=0.2)).evaluate(rewards)
+    np.testing.assert_allclose(full, [1.0 + 0.2 * 0.6, 0.5], atol=1e-12)
+    np.testing.assert_allclose(light, [0.2 * 1.0 + 0.2 * 0.6, 0.2 * 0.5], atol=1e-12)
+    np.testing.assert_allclose(info["reward_terms"]["roll_over"], [0.2, 0.1], atol=1e-12)
+    assert get_structure("graph").root_weight == 1.0
+    for bad in (0.0, 1.5, True, "0.2"):
+        with pytest.raises(ValueError, match=f"root_weight {bad!r} must be in"):
+            RewardStructure("bad", ("roll_over",), (edge,), root_weight=bad)
+
+
+def test_the_committed_root_weight_graph_is_the_paper_graph_on_v2_with_a_lighter_root():
+    """reward_graphs/graph_root_weight02.json (the second candidate of docs/reward-ladder.md) is the paper's graph,
+    edges and passing scores included, paying v2 with the root at the weight a perfect parent gives its child (1 - 0.8);
+    its ladder rises at every step on both robot models."""
+    from repro.rewards.ladder import failures
+
+    path = Path(__file__).resolve().parents[2] / "reward_graphs" / "graph_root_weight02.json"
+    loaded, paper = load_structure(path), get_structure("graph")
+    assert (loaded.roots, loaded.edges, loaded.gate) == (paper.roots, paper.edges, paper.gate)
+    assert (loaded.rewards, loaded.root_weight) == ("v2", pytest.approx(1 - PS["roll_over"]))
+    assert failures(loaded, "icub-v3") == [] and failures(loaded, "icub-v2_7") == []
