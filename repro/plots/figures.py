@@ -896,7 +896,8 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
     for key in sorted({(k.experiment, k.preset) for k in everything.runs}):
         base, version = rewards_of(key[0])
         same_base_preset = key[1].split("-")[0] == chosen.split("-")[0]  # cpu-physicsv2 is a variant of cpu
-        if base == REFERENCE_EXPERIMENT and version != rewards_of(REFERENCE_EXPERIMENT)[1] and same_base_preset:
+        trains_full = base == REFERENCE_EXPERIMENT or base.startswith(f"{REFERENCE_EXPERIMENT}-")  # own graph too
+        if trains_full and version != rewards_of(REFERENCE_EXPERIMENT)[1] and same_base_preset:
             floors = {(floor_experiment(name), preset) for name, preset in (before, key)}
             sides = frozenset(k for k in everything.runs if (k.experiment, k.preset) in {before, key, *floors})
             comparisons.append(Job(BEFORE_AFTER_FILE.format(experiment=key[0], preset=key[1]), f"`{key[0]}` at "

@@ -92,6 +92,7 @@ def test_a_run_on_other_rewards_and_preset_is_drawn_before_and_after_against_ful
     write_run(tmp_path, "untrained", range(1), lambda e: 0.1)
     write_level_run(tmp_path, "full-rewards_v2", "cpu-physicsv2", range(3), lambda e: 0.9, passing_robots=4)
     write_level_run(tmp_path, "untrained-rewards_v2", "cpu-physicsv2", range(1), lambda e: 0.1, passing_robots=2)
+    write_level_run(tmp_path, "full-mine-rewards_v2", "cpu-physicsv2", range(1), lambda e: 0.9)  # own graph on v2
     fig = before_after_figure(load_results(tmp_path), ("full", "cpu"), ("full-rewards_v2", "cpu-physicsv2"))
     roll_over = fig.axes[0]
     pooled = {line.get_gid(): list(line.get_ydata()) for line in roll_over.lines}
@@ -111,7 +112,8 @@ def test_a_run_on_other_rewards_and_preset_is_drawn_before_and_after_against_ful
     assert rows["| robots"] == "| robots | not stated | 8 robots (2 seeds) | 4 robots | 4 robots | 4 robots |"
     results = categorical(load_results(tmp_path))
     names = {job.name for job in figure_jobs(results, "cpu")}
-    assert {"before_after_full-rewards_v2_cpu-physicsv2.png", "before_after_full-rewards_v2_cpu-physicsv2.md"} <= names
+    assert {"before_after_full-rewards_v2_cpu-physicsv2.png", "before_after_full-rewards_v2_cpu-physicsv2.md",
+            "before_after_full-mine-rewards_v2_cpu-physicsv2.png"} <= names
     with pytest.raises(ResultsError, match="no complete episode of 'full' at preset 'cpu-physicsv2'"):
         before_after_figure(results, ("full", "cpu-physicsv2"), ("full-rewards_v2", "cpu-physicsv2"))
 
