@@ -474,8 +474,8 @@ def before_after_figure(results: Results, before: tuple[str, str], after: tuple[
         ax.set_ylabel("fraction of robots passing")
         ax.label_outer()
     fig.suptitle(f"Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}, robots passing "
-                 "each skill per episode\n(thick: seeds pooled; thin: each seed; each run judged by its own rewards: "
-                 "under other rewards a pass can be another pose, docs/reward-ladder.md)\n" + "\n".join(labels))
+                 "each skill per episode\n(thick: seeds pooled; thin: each seed; each run judged by its own rewards, "
+                 "docs/reward-ladder.md)\n" + "\n".join(labels))
     handles, names = axes[0].get_legend_handles_labels()
     unique = dict(zip(names, handles, strict=True))
     fig.legend(list(unique.values()), list(unique), loc="outside lower center", ncol=3, fontsize=9)
