@@ -356,8 +356,7 @@ def reward_terms(structure: RewardStructure, rewards: dict[str, np.ndarray], ach
                  ) -> dict[str, np.ndarray]:  # fmt: skip
     """The terms of the total: each root skill's reward times the root weight, then each edge's A_ij * R_j
     (`achievement` (E, N) in the order of `structure.edges`); the total is their sum, added in this order."""
-    weight = structure.root_weight
-    terms = {root: rewards[root] if weight == 1.0 else weight * rewards[root] for root in structure.roots}
+    terms = {root: structure.root_weight * rewards[root] for root in structure.roots}  # x * 1.0 is x, bit for bit
     for k, edge in enumerate(structure.edges):
         terms[edge.name] = achievement[k] * rewards[edge.child]
     return terms
