@@ -371,14 +371,16 @@ def test_the_root_is_paid_at_the_structures_root_weight():
             RewardStructure("bad", ("roll_over",), (edge,), root_weight=bad)
 
 
-def test_the_committed_root_weight_graph_is_the_paper_graph_on_v2_with_a_lighter_root():
-    """reward_graphs/graph_root_weight02.json (the second candidate of docs/reward-ladder.md) is the paper's graph,
-    edges and passing scores included, paying v2 with the root at the weight a perfect parent gives its child (1 - 0.8);
-    its ladder rises at every step on both robot models."""
+@pytest.mark.parametrize("name, root_weight", [("graph_root_weight02", 1 - PS["roll_over"]), ("graph_root_weight05", 0.5)])
+def test_the_committed_root_weight_graphs_are_the_paper_graph_on_v2_with_a_lighter_root(name, root_weight):
+    """reward_graphs/graph_root_weight02.json and graph_root_weight05.json (the second and third candidates of
+    docs/reward-ladder.md) are the paper's graph, edges and passing scores included, paying v2 with the root at 0.2 (the
+    weight a perfect parent gives its child, 1 - 0.8) or 0.5; each ladder rises at every step on both robot models."""
     from repro.rewards.ladder import failures
 
-    path = Path(__file__).resolve().parents[2] / "reward_graphs" / "graph_root_weight02.json"
+    path = Path(__file__).resolve().parents[2] / "reward_graphs" / f"{name}.json"
     loaded, paper = load_structure(path), get_structure("graph")
+    assert loaded.name == name
     assert (loaded.roots, loaded.edges, loaded.gate) == (paper.roots, paper.edges, paper.gate)
-    assert (loaded.rewards, loaded.root_weight) == ("v2", pytest.approx(1 - PS["roll_over"]))
+    assert (loaded.rewards, loaded.root_weight) == ("v2", pytest.approx(root_weight))
     assert failures(loaded, "icub-v3") == [] and failures(loaded, "icub-v2_7") == []
