@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
@@ -99,6 +100,8 @@ DEPLOYMENTS = (DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS)
 FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.1, "alpha": 0.9}
 FLOOR_LABEL = "{floor} median (floor)"  # the floor's experiment, e.g. untrained
 BEFORE_AFTER_COLOURS = ("#000000", "#d62728")  # before, after
+BEFORE_AFTER_TITLE_CHARS = 132  # characters of a title line that fit the before/after figure's width at the default font
+TITLE_LINE_INCHES = 0.29  # a suptitle line at the default font, with its share of the padding
 MEDIAN_ROBOT = 0.5  # above this fraction passing, the median robot passes
 
 
@@ -473,13 +476,16 @@ def before_after_figure(results: Results, before: tuple[str, str], after: tuple[
         ax.set_xlabel("episode")
         ax.set_ylabel("fraction of robots passing")
         ax.label_outer()
-    fig.suptitle(f"Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}, robots passing "
-                 "each skill per episode\n(thick: seeds pooled; thin: each seed; each run judged by its own rewards, "
-                 "docs/reward-ladder.md)\n" + "\n".join(labels))
+    # A long experiment name would run a side's line past the figure's edges: each line is wrapped to fit.
+    lines = [f"Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}, robots passing each "
+             "skill per episode", "(thick: seeds pooled; thin: each seed; each run judged by its own rewards, "
+             "docs/reward-ladder.md)", *labels]  # fmt: skip
+    title = [part for line in lines for part in textwrap.wrap(line, BEFORE_AFTER_TITLE_CHARS)]
+    fig.suptitle("\n".join(title))
     handles, names = axes[0].get_legend_handles_labels()
     unique = dict(zip(names, handles, strict=True))
     fig.legend(list(unique.values()), list(unique), loc="outside lower center", ncol=3, fontsize=9)
-    return Margins(top=1.15, bottom=1.0, hgap=0.38).apply(fig)
+    return Margins(top=TITLE_LINE_INCHES * len(title), bottom=1.0, hgap=0.38).apply(fig)
 
 
 def before_after_markdown(results: Results, before: tuple[str, str], after: tuple[str, str]) -> str:

@@ -135,3 +135,19 @@ def test_runs_on_other_rewards_are_drawn_under_their_registry_names_with_the_ver
     assert "rewards v2" in (out / "README.md").read_text()
     with pytest.raises(ResultsError, match=r"no runs on rewards 'v3'; versions with runs: \['v1', 'v2'\]"):
         main(tmp_path, tmp_path / "other", preset="cpu", log=lambda message: None, rewards="v3")
+
+
+def test_the_before_after_title_stays_inside_the_figure_for_a_long_experiment_name(tmp_path):
+    """An own graph's long name on other rewards wraps its title lines: drawn, the title lies inside the figure's
+    width and above its panels."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    long_name = "full-graph_a_long_name_for_a_reward_graph_of_the_users_own-rewards_v2"
+    write_run(tmp_path, "full", range(1), lambda e: 0.5)
+    write_level_run(tmp_path, long_name, "cpu-physicsv2", range(1), lambda e: 0.9)
+    fig = before_after_figure(load_results(tmp_path), ("full", "cpu"), (long_name, "cpu-physicsv2"))
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    title = fig._suptitle.get_window_extent(renderer)
+    panels_top = max(ax.get_tightbbox(renderer).y1 for ax in fig.axes)
+    assert 0 <= title.x0 and title.x1 <= fig.bbox.width, (title.x0, title.x1, fig.bbox.width)
+    assert panels_top <= title.y0 and title.y1 <= fig.bbox.height, (panels_top, title.y0, title.y1, fig.bbox.height)
