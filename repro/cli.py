@@ -18,7 +18,7 @@ from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments import budget
 from repro.experiments.device import DEFAULT_DEVICE, DEVICE_SPELLINGS, parse_device
-from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
+from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, run_name, with_settings
 from repro.experiments.registry import (
     CAMPAIGN_SEEDS,
     DEFAULT_CAMPAIGN_SEEDS,
@@ -79,7 +79,8 @@ def _preset(args) -> Preset:
     """The preset named on the command line with --robots / --episodes / --workers applied.
 
     Only a real change renames it (`cpu-robots16`): a flag equal to the preset's value is the preset itself. The
-    worker count is where the robots run, not what they compute, so it never renames.
+    physics is named unless it is v1, whatever the preset's default (`presets.run_name`). The worker count is where
+    the robots run, not what they compute, so it never renames.
     """
     base = PRESETS[args.preset]
     wanted = (("robots", "num_robots", args.robots), ("episodes", "episodes", args.episodes),
@@ -99,10 +100,9 @@ def _preset(args) -> Preset:
         preset = with_settings(preset, settings)
     except ValueError as error:  # e.g. a minibatch that does not divide the batch
         raise UsageError(f"--set: {error}") from None
-    changed += [(key.removeprefix("ppo."), key, value) for key, value in settings.items()]
-    if changed:
-        suffix = "".join(f"-{label}{_short(value)}" for label, _, value in changed)
-        preset = dataclasses.replace(preset, name=base.name + suffix)
+    changed += [(key.removeprefix("ppo."), key, value) for key, value in settings.items() if key != "physics"]
+    labels = [f"{label}{_short(value)}" for label, _, value in changed]
+    preset = dataclasses.replace(preset, name=run_name(base.name, labels, preset.physics))
     workers = getattr(args, "workers", None)
     if workers is not None and workers > preset.num_robots:
         raise UsageError(f"--workers {workers} is more than the {preset.num_robots} robots: every worker needs at "
@@ -283,9 +283,13 @@ def cmd_list(args) -> int:
 def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) -> list[str]:
     """One line per run of the campaign at `preset`: finished, how many episodes an unfinished one has, or not
     started; then how many are finished and, at a registered preset, the episodes left and their time at the median
-    speed of the finished training runs."""
+    speed of the finished training runs. A registered preset is today's (`cpu`: the `cpu-physicsv2-*` folders);
+    another name is a run folder's preset as written (`cpu-robots128-physicsv2`)."""
     from repro.results import ResultsError, RunWriter, parse_run_folder, read_run, run_dir
 
+    registered = PRESETS.get(preset)
+    if registered is not None:
+        preset = run_name(preset, [], registered.physics)
     lines, finished, started = [], 0, 0
     left, speeds = 0, []  # episodes still to play; the finished training runs' robot-steps/s
     plan = campaign(0, seeds)
@@ -294,8 +298,8 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
         folder = run_dir(results_dir, experiment.name, preset, seed)
         if not (folder / "run.json").is_file():
             state = "not started"
-            if preset in PRESETS:
-                left += experiment.episodes_at(PRESETS[preset])
+            if registered is not None:
+                left += experiment.episodes_at(registered)
         else:
             started += 1
             try:
@@ -315,13 +319,14 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
         lines.append(f"{experiment.name:<{width}}  seed {seed}  {state}")
     if not started:
         found = sorted({parse_run_folder(f).preset for f in Path(results_dir).glob("*/*-seed[0-9]*") if f.is_dir()})
-        lines.append(f"no runs at preset {preset!r} in {results_dir}; presets with runs: {', '.join(found) or 'none'}")
+        lines.append(f"no campaign runs at preset {preset!r} in {results_dir}; presets with runs: "
+                     f"{', '.join(found) or 'none'}")
     then = "`repro reproduce` continues where they stopped"
     if finished == len(plan):
         then = "the campaign is complete; `repro figures` draws it"
     lines.append(f"{finished} of {len(plan)} campaign runs finished at preset {preset} in {results_dir}; {then}")
-    if left and preset in PRESETS:
-        robot_steps = left * PRESETS[preset].num_robots * PRESETS[preset].episode_steps
+    if left and registered is not None:
+        robot_steps = left * registered.num_robots * registered.episode_steps
         estimate = f"{left} episodes ({robot_steps:,} robot-steps) left"
         cpu = machine_cpu().name
         here = [speed for speed, made_on in speeds if cpu and made_on == cpu]  # machines differ about 2x in speed
@@ -634,8 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "every step at every margin, or a look-alike pays as much as its stage")  # fmt: skip
     ladder.set_defaults(func=cmd_ladder)
 
-    migrating = commands.add_parser("migrate", help="rename runs made under earlier defaults (physics, skill rewards) "
-                                    "to the names today's defaults give them")  # fmt: skip
+    migrating = commands.add_parser("migrate", help="rename runs made under an earlier skill-rewards default "
+                                    "to the names today's default gives them")  # fmt: skip
     migrating.add_argument("--results", default=DEFAULT_RESULTS)
     migrating.add_argument("--dry-run", action="store_true", help="list the renames and make none")
     migrating.set_defaults(func=cmd_migrate)

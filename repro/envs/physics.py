@@ -13,8 +13,8 @@ class SimulationConfig:
     """Physics settings. docs/physics.md gives the evidence behind each default."""
 
     # 240 Hz: Bullet's joint limits act only once crossed, so a joint overshoots by about its speed x dt. An end-stop
-    # guard inside the limits fixes that at 180 Hz (physics v2); 120 Hz fails V3's scripted sit-up. The default stays
-    # at 240 Hz, the first campaign's (docs/physics.md).
+    # guard inside the limits fixes that at 180 Hz (physics v2, the paper and cpu presets'); 120 Hz fails V3's
+    # scripted sit-up. These defaults are v1, the first campaign's and smoke's (docs/physics.md).
     physics_dt: float = 1.0 / 240.0  # s, one PyBullet step
     substeps: int = 4  # physics steps per control step (60 Hz control)
     self_collision: bool = True
@@ -37,9 +37,10 @@ class SimulationConfig:
 
 # Named physics settings (`Preset.physics`, `repro run --set physics=NAME`); run.json records the fields themselves.
 PHYSICS: dict[str, SimulationConfig] = {
-    # the default, the first campaign's: 240 Hz x 4, a limit guard within the motor's torque
+    # the first campaign's and smoke's: 240 Hz x 4, a limit guard within the motor's torque
     "v1": SimulationConfig(),
-    # 3/4 of v1's physics steps, the guard an end-stop 0.01 rad inside the limits: it passes the checks v1 passes, on
-    # both models (docs/physics.md); at 0.03 rad it lost V2_7's scripted roll-over, at the limits V3 overshot them
+    # the paper and cpu presets' from the second campaign on. 3/4 of v1's physics steps, the guard an end-stop 0.01 rad
+    # inside the limits: it passes the checks v1 passes, on both models (docs/physics.md); at 0.03 rad it lost V2_7's
+    # scripted roll-over, at the limits V3 overshot them
     "v2": SimulationConfig(physics_dt=1.0 / 180.0, substeps=3, limit_margin=0.01, end_stop=True),
 }

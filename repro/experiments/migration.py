@@ -1,11 +1,12 @@
-"""Give the runs made under earlier defaults the names today's defaults give them (`repro migrate`).
+"""Give the runs made under an earlier skill-rewards default the names today's default gives them (`repro migrate`).
 
-A run folder's name says how the run differs from today's registry and presets: `full-rewards_v2/cpu-physicsv2-seed0`
-paid v2 skill rewards on v2 physics while both defaults were v1. When a default moves (a preset's physics, the skill
-rewards' version), the runs made under the old one sit in the new default's folders, where a new run refuses them (a
-different configuration) and the figures would pool them with it. Migration moves each to the name it gets today
-(`full/cpu-seed0` to `full/cpu-physicsv1-seed0`) and records the names it had in run.json, so that its CSV rows,
-written under those, still load as its own (`repro.results.FORMER_NAMES`); the CSVs are not rewritten.
+A run folder's name says how the run differs from today's registry: `full-rewards_v2/cpu-physicsv2-seed0` paid v2
+skill rewards on v2 physics. When the rewards' default moves, the runs made under the old one sit in the new
+default's folders, where a new run refuses them (a different configuration) and the figures would pool them with it.
+Migration moves each to the name it gets today (`full/cpu-seed0` to `full-rewards_v1/cpu-seed0`) and records the names
+it had in run.json, so that its CSV rows, written under those, still load as its own (`repro.results.FORMER_NAMES`);
+the CSVs are not rewritten. The physics needs no migration: a name labels any physics but v1, whatever the preset's
+default (`presets.run_name`), so moving `cpu` to v2 renamed nothing.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from repro.errors import ReproError
-from repro.experiments.presets import PRESETS
+from repro.experiments.presets import UNLABELLED_PHYSICS
 from repro.experiments.runs import ADDED_FIELDS, run_lock, stored_fingerprint
 from repro.results import FORMER_NAMES, RUN_FILE, RunKey, RunWriter, parse_run_folder, read_run
 from repro.rewards.skills import DEFAULT_REWARDS
@@ -28,13 +29,13 @@ _REWARDS_LABEL = re.compile(r"-rewards_[A-Za-z0-9_.]+$")
 
 def todays_key(key: RunKey, meta: Mapping[str, Any]) -> RunKey:
     """The name a run with this run.json gets from today's defaults: `-physics<P>` on the preset when its physics is
-    not the preset's, `-rewards_<V>` on the experiment when its skill rewards are not `DEFAULT_REWARDS`."""
+    not `UNLABELLED_PHYSICS` (v1, whatever the preset's default), `-rewards_<V>` on the experiment when its skill
+    rewards are not `DEFAULT_REWARDS`."""
     fingerprint = stored_fingerprint(meta) or {}
     physics = fingerprint.get("preset.physics", ADDED_FIELDS["preset.physics"])
     rewards = fingerprint.get("reward.rewards", ADDED_FIELDS["reward.rewards"])
     preset = _PHYSICS_LABEL.sub("", key.preset)
-    base = PRESETS.get(preset.split("-")[0])
-    if base is not None and physics != base.physics:
+    if physics != UNLABELLED_PHYSICS:
         preset += f"-physics{physics}"
     experiment = _REWARDS_LABEL.sub("", key.experiment)
     if rewards != DEFAULT_REWARDS:

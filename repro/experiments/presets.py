@@ -9,6 +9,7 @@ standard humanoid configuration, IsaacGymEnvs `cfg/train/HumanoidPPO.yaml`, fiel
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from repro.envs.physics import PHYSICS
@@ -99,7 +100,8 @@ class Preset:
 
 # 2e9 steps over 5000 epochs of 32 steps (paper) = 12500 robots; 12288 = 6 x 2048 keeps 32 x robots a multiple
 # of the 65536 minibatch. 5000 epochs x 32 steps / 3000 steps = 53.3 episodes: the paper's figures show 53.
-PAPER = Preset(name="paper", num_robots=12288, minibatch_size=65536, episodes=54)
+# Physics v2 (180 Hz x 3, an end-stop guard) from the second campaign on: the checks v1 passes, at 3/4 of its steps.
+PAPER = Preset(name="paper", num_robots=12288, minibatch_size=65536, episodes=54, physics="v2")
 # The paper's V3 iCub, chosen by measurement over V2_7 (README, "Model": 2 episodes, 2 seeds each, V3 learns the
 # early skills further above its untrained floor).
 CPU = dataclasses.replace(PAPER, name="cpu", num_robots=32, minibatch_size=1024, episodes=20)
@@ -114,13 +116,17 @@ SMOKE = dataclasses.replace(
     num_workers=2,
     settle_steps=10,
     robot="icub-v2_7",
+    physics="v1",  # the physics the smoke reference sets (tests/experiments/golden) were made on
 )
 
 PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, CPU, SMOKE)}
+# A run's name labels its physics unless it is v1, the physics of the runs recorded before physics had names, not
+# unless it is the preset's: so a moved default renames no committed run (`cpu` runs are now `cpu-physicsv2-*`).
+UNLABELLED_PHYSICS = "v1"
 PRESET_CHANGES: dict[str, str] = {
-    "paper": "the paper's numbers (12288 robots, minibatch 65536, 54 episodes of 3000 steps), the V3 iCub",
-    "cpu": "32 robots, minibatch 1024, 20 episodes, the V3 iCub: 1.5-3 hours per experiment on 2 cores",
-    "smoke": "4 robots, 2 episodes of 64 steps, 16-step epochs, short settling: a whole experiment in seconds",
+    "paper": "the paper's numbers (12288 robots, minibatch 65536, 54 episodes of 3000 steps), the V3 iCub, physics v2",
+    "cpu": "32 robots, minibatch 1024, 20 episodes, the V3 iCub, physics v2: 1-2 hours per experiment on 2 cores",
+    "smoke": "4 robots, 2 episodes of 64 steps, 16-step epochs, short settling, physics v1: an experiment in seconds",
 }
 
 
@@ -158,6 +164,13 @@ def with_settings(preset: Preset, settings: dict[str, object]) -> Preset:
     ppo = {k.removeprefix("ppo."): v for k, v in settings.items() if k.startswith("ppo.")}
     top = {k: v for k, v in settings.items() if not k.startswith("ppo.")}
     return dataclasses.replace(preset.with_overrides(**top), ppo=dataclasses.replace(preset.ppo, **ppo))
+
+
+def run_name(base: str, labels: Iterable[str], physics: str) -> str:
+    """The preset part of a run folder's name: the preset, a label per changed field (`robots128`), then the physics
+    unless it is `UNLABELLED_PHYSICS` (`cpu-robots128-physicsv2`)."""
+    physics_label = [] if physics == UNLABELLED_PHYSICS else [f"physics{physics}"]
+    return "-".join([base, *labels, *physics_label])
 
 
 def get_preset(name: str) -> Preset:

@@ -33,8 +33,8 @@ ADDED_FIELDS: dict[str, Any] = {
     "env.simulation.end_stop": False,
 }  # fmt: skip
 CODE_PREFIX = "code."
-# Defaults that have moved between campaigns, which `repro migrate` (repro.experiments.migration) puts in run names.
-MOVED_DEFAULTS = ("preset.physics:", "reward.rewards:")
+# A default that can move between campaigns, which `repro migrate` (repro.experiments.migration) puts in run names.
+MOVED_DEFAULTS = ("reward.rewards:",)
 
 
 # --- the lock ---------------------------------------------------------------------------------------------------

@@ -100,7 +100,7 @@ DEPLOYMENTS = (DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS)
 FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.1, "alpha": 0.9}
 FLOOR_LABEL = "{floor} median (floor)"  # the floor's experiment, e.g. untrained
 BEFORE_AFTER_COLOURS = ("#000000", "#d62728")  # before, after
-BEFORE_AFTER_TITLE_CHARS = 132  # characters of a title line that fit the before/after figure's width at the default font
+BEFORE_AFTER_TITLE_CHARS = 132  # characters of a title line that fit the before/after figure's width (default font)
 TITLE_LINE_INCHES = 0.29  # a suptitle line at the default font, with its share of the padding
 MEDIAN_ROBOT = 0.5  # above this fraction passing, the median robot passes
 

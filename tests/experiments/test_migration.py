@@ -1,4 +1,5 @@
-"""`repro migrate`: after a default moves, the runs made under the old one get the names today's defaults give them.
+"""`repro migrate`: after the skill rewards' default moves, the runs made under the old one get today's names; a
+moved physics default renames nothing.
 
 Real smoke runs (rl_games, PyBullet); a default is moved by patching the preset or the rewards' default version.
 """
@@ -17,7 +18,7 @@ from repro.experiments.presets import PRESETS, SMOKE
 from repro.experiments.registry import EXPERIMENTS, with_rewards
 from repro.experiments.runs import RunLockedError, run_lock
 from repro.experiments.training import train
-from repro.results import ResultsError, load_results
+from repro.results import load_results
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -43,30 +44,22 @@ def rows(results):
     return {key.folder(): len(loaded.select(key.experiment, key.preset, key.seed).episodes) for key in loaded.runs}
 
 
-def test_a_moved_physics_default_renames_the_old_runs_and_they_load_and_are_reused_under_the_new_name(
-        results, monkeypatch):  # fmt: skip
+def test_a_moved_physics_default_renames_nothing_and_the_new_default_gets_its_own_folder(results, monkeypatch):
+    """A name labels any physics but v1, whatever the preset's default: moving smoke to v2 (as cpu moved) leaves
+    the v1 runs' names true, and the runs at the new default land beside them, labelled."""
+    from repro.cli import _preset, build_parser
+
+    def preset(*flags):
+        return _preset(build_parser().parse_args(["run", "full", *flags]))
+
     before = rows(results)
     monkeypatch.setitem(PRESETS, "smoke", dataclasses.replace(SMOKE, physics="v2"))
 
-    moves = migration.migrate(results)
-
-    renamed = {str(a.relative_to(results)): str(b.relative_to(results)) for a, b in moves}
-    assert renamed == {"full/smoke-seed0": "full/smoke-physicsv1-seed0",
-                       "full-rewards_v2/smoke-seed0": "full-rewards_v2/smoke-physicsv1-seed0"}  # fmt: skip
-    assert rows(results) == {renamed[old]: count for old, count in before.items()}  # every row, under the new name
-    folder = results / "full" / "smoke-physicsv1-seed0"
-    meta = json.loads((folder / "run.json").read_text())
-    assert (meta["experiment"], meta["preset"], meta["former_names"]) == ("full", "smoke-physicsv1", ["full/smoke"])
-    assert (folder / "checkpoints").is_dir() and not (results / "full" / "smoke-seed0").exists()
-    assert migration.migrate(results) == []  # once is enough
-    # What `repro run full --preset smoke --set physics=v1` asks for now: the same run, finished, reused as it is.
-    again = train(RunPlan(EXPERIMENTS["full"], dataclasses.replace(SMOKE, name="smoke-physicsv1"), 0, results),
-                  progress=False)  # fmt: skip
-    assert again["finished"] == meta["finished"]
-    # The CSV rows still carry the old name: the former names in run.json are what make them the run's own.
-    (folder / "run.json").write_text(json.dumps({**meta, "former_names": []}))
-    with pytest.raises(ResultsError, match="preset is 'smoke' but this run is 'smoke-physicsv1'"):
-        load_results(results)
+    assert migration.migrate(results) == [] and rows(results) == before
+    assert (preset("--preset", "smoke").name, preset("--preset", "smoke").physics) == ("smoke-physicsv2", "v2")
+    assert preset("--preset", "smoke", "--set", "physics=v1").name == "smoke"  # the old runs' own name
+    wide = preset("--robots", "128")  # cpu: physics v2 by default
+    assert (wide.name, wide.physics, wide.minibatch_size) == ("cpu-robots128-physicsv2", "v2", 1024)
 
 
 def test_a_moved_rewards_default_swaps_the_two_versions_names(results, monkeypatch):
@@ -83,26 +76,26 @@ def test_a_moved_rewards_default_swaps_the_two_versions_names(results, monkeypat
 
 
 def test_a_name_taken_by_a_run_that_stays_is_refused_and_nothing_moves(results, monkeypatch):
-    monkeypatch.setitem(PRESETS, "smoke", dataclasses.replace(SMOKE, physics="v2"))
-    shutil.copytree(results / "full" / "smoke-seed0", results / "full" / "smoke-physicsv1-seed0")  # made by hand
-    meta_path = results / "full" / "smoke-physicsv1-seed0" / "run.json"
+    monkeypatch.setattr(migration, "DEFAULT_REWARDS", "v2")
+    shutil.copytree(results / "full" / "smoke-seed0", results / "full-rewards_v1" / "smoke-seed0")  # made by hand
+    meta_path = results / "full-rewards_v1" / "smoke-seed0" / "run.json"
     meta = json.loads(meta_path.read_text())
-    meta_path.write_text(json.dumps({**meta, "experiment": "full", "preset": "smoke-physicsv1"}))
+    meta_path.write_text(json.dumps({**meta, "experiment": "full-rewards_v1"}))
 
-    with pytest.raises(ReproError, match="full/smoke-seed0 is to be named .*full/smoke-physicsv1-seed0, which holds"):
+    with pytest.raises(ReproError, match="full/smoke-seed0 is to be named .*full-rewards_v1/smoke-seed0, which hold"):
         migration.migrate(results)
     assert (results / "full" / "smoke-seed0" / "run.json").exists()
+    assert (results / "full-rewards_v2" / "smoke-seed0" / "run.json").exists()
 
 
-def test_a_run_a_live_process_holds_is_not_moved(results, monkeypatch):
-    monkeypatch.setitem(PRESETS, "smoke", dataclasses.replace(SMOKE, physics="v2"))
+def test_a_run_a_live_process_holds_is_not_moved(results):
     folder = results / "full" / "smoke-seed0"
     with run_lock(folder), pytest.raises(RunLockedError):
-        migration.rename_run(folder, results / "full" / "smoke-physicsv1-seed0")
-    assert (folder / "run.json").exists() and not (results / "full" / "smoke-physicsv1-seed0").exists()
+        migration.rename_run(folder, results / "full-rewards_v1" / "smoke-seed0")
+    assert (folder / "run.json").exists() and not (results / "full-rewards_v1" / "smoke-seed0").exists()
 
 
 def test_every_committed_run_has_todays_name():
-    """A change of a default (a preset's physics, the skill rewards' version) comes with `repro migrate` of results/,
-    so that no run of the old default sits in the new default's folder."""
+    """A change of the skill rewards' default comes with `repro migrate` of results/, so that no run of the old
+    default sits in the new default's folder; the physics default moved (cpu: v2) and no run needed a new name."""
     assert migration.planned_moves(REPO / "results") == []

@@ -36,15 +36,17 @@ def test_paper_preset_resolves_to_the_papers_numbers(tmp_path):
 
 
 def test_smaller_presets_change_only_what_must_change():
-    """cpu changes only robots, minibatch and episodes (it trains the paper's V3, chosen by measurement); smoke also
-    shortens episodes, epochs and settling and uses the lighter V2_7."""
+    """cpu changes only robots, minibatch and episodes (it trains the paper's V3, chosen by measurement, on the
+    paper preset's physics v2); smoke also shortens episodes, epochs and settling and uses the lighter V2_7 on
+    physics v1, the physics of its reference sets."""
 
     def changed(preset):
         return {f.name for f in dataclasses.fields(Preset) if getattr(preset, f.name) != getattr(PAPER, f.name)}
 
     assert changed(CPU) == {"name", "num_robots", "minibatch_size", "episodes"}
     assert changed(SMOKE) <= {"name", "num_robots", "minibatch_size", "episodes", "episode_steps", "horizon_length",
-                              "num_workers", "settle_steps", "robot"}  # fmt: skip
+                              "num_workers", "settle_steps", "robot", "physics"}  # fmt: skip
+    assert (PAPER.physics, CPU.physics, SMOKE.physics) == ("v2", "v2", "v1")
     assert SMOKE.aligned and not PAPER.aligned  # 3000 / 32 is not whole: paper-scale resume restarts the episode
 
 

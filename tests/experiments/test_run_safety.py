@@ -214,33 +214,36 @@ def test_a_run_recorded_before_an_option_existed_matches_only_the_options_old_va
 
 def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code():
     """The committed cpu runs stay reusable: apart from the code version, each run.json's fingerprint is what its
-    experiment (its own reward graph or skill rewards' version, if any), the cpu preset (physics v1) and its seed give
-    today; at physics v2 they differ (a run
-    never mixes two physics)."""
+    experiment (its own reward graph or skill rewards' version, if any), the cpu preset at the physics its name gives
+    (`cpu-seed*`: v1, the first campaign's; `cpu-physicsv2-seed*`: v2, today's default) and its seed give today; at
+    the other physics they differ (a run never mixes two physics)."""
     from repro.cli import with_reward_graph
     from repro.experiments.plan import RunPlan
     from repro.experiments.presets import CPU
     from repro.experiments.registry import with_rewards
     from repro.experiments.training import run_fingerprint
 
-    paths = sorted((REPO / "results").glob("*/cpu-seed*/run.json"))
-    assert paths, "no committed cpu runs"
-    for path in paths:
-        meta, name = json.loads(path.read_text()), path.parts[-3]
-        base, _, rewards = name.partition("-rewards_")
-        if rewards:  # a run of `repro run BASE --rewards VERSION`
-            experiment = with_rewards(EXPERIMENTS[base], rewards)
-        elif name in EXPERIMENTS:
-            experiment = EXPERIMENTS[name]
-        else:  # a run of `repro run BASE --reward-graph reward_graphs/GRAPH.json`, named BASE-GRAPH
-            base = max((n for n in EXPERIMENTS if name.startswith(f"{n}-")), key=len)
-            experiment = with_reward_graph(EXPERIMENTS[base], REPO / "reward_graphs" / f"{name[len(base) + 1:]}.json")
-        plan = RunPlan(experiment, CPU, seed=meta["seed"])
-        runs.check_same_config(meta, run_fingerprint(plan), path.parent, resuming=False)  # raises on a difference
-        if path.parent == REPO / "results" / "full" / "cpu-seed0":
-            with pytest.raises(ReproError, match="physics_dt: run has 0.00416"):
-                other = dataclasses.replace(plan, preset=dataclasses.replace(CPU, physics="v2"))
-                runs.check_same_config(meta, run_fingerprint(other), path.parent, resuming=False)
+    paths = {physics: sorted((REPO / "results").glob(f"*/{folder}-seed*/run.json"))
+             for physics, folder in (("v1", "cpu"), ("v2", "cpu-physicsv2"))}  # fmt: skip
+    assert all(paths.values()), "no committed cpu runs at one of the physics"
+    for physics, found in paths.items():
+        preset = dataclasses.replace(CPU, physics=physics)
+        for path in found:
+            meta, name = json.loads(path.read_text()), path.parts[-3]
+            base, _, rewards = name.partition("-rewards_")
+            if "-graph_" in base:  # a run of `repro run BASE --reward-graph reward_graphs/GRAPH.json`, named BASE-GRAPH
+                base, graph = base.split("-", 1)
+                experiment = with_reward_graph(EXPERIMENTS[base], REPO / "reward_graphs" / f"{graph}.json")
+            else:
+                experiment = EXPERIMENTS[base]
+            if rewards:  # and of `--rewards VERSION`
+                experiment = with_rewards(experiment, rewards)
+            plan = RunPlan(experiment, preset, seed=meta["seed"])
+            runs.check_same_config(meta, run_fingerprint(plan), path.parent, resuming=False)  # raises on a difference
+    first = REPO / "results" / "full" / "cpu-seed0"
+    with pytest.raises(ReproError, match="physics_dt: run has 0.00416"):
+        plan = RunPlan(EXPERIMENTS["full"], CPU, seed=0)
+        runs.check_same_config(json.loads((first / "run.json").read_text()), run_fingerprint(plan), first, False)
 
 
 def test_figures_ignore_an_empty_run_beside_a_complete_one(tmp_path, reference):
@@ -249,7 +252,7 @@ def test_figures_ignore_an_empty_run_beside_a_complete_one(tmp_path, reference):
     results = tmp_path / "results"
     shutil.copytree(reference[0] / RUN, results / RUN, ignore=shutil.ignore_patterns("checkpoints", "rl_games"))
     process = repro("run", "full", "--preset", "cpu", "--results", results, "--quiet")
-    wait_for(results / "full" / "cpu-seed0" / "run.json", process)
+    wait_for(results / "full" / "cpu-physicsv2-seed0" / "run.json", process)
     process.send_signal(signal.SIGTERM)
     assert finish(process)[0] == 143
     out = tmp_path / "figures"

@@ -371,7 +371,8 @@ def test_the_root_is_paid_at_the_structures_root_weight():
             RewardStructure("bad", ("roll_over",), (edge,), root_weight=bad)
 
 
-@pytest.mark.parametrize("name, root_weight", [("graph_root_weight02", 1 - PS["roll_over"]), ("graph_root_weight05", 0.5)])
+@pytest.mark.parametrize("name, root_weight",
+                         [("graph_root_weight02", 1 - PS["roll_over"]), ("graph_root_weight05", 0.5)])
 def test_the_committed_root_weight_graphs_are_the_paper_graph_on_v2_with_a_lighter_root(name, root_weight):
     """reward_graphs/graph_root_weight02.json and graph_root_weight05.json (the second and third candidates of
     docs/reward-ladder.md) are the paper's graph, edges and passing scores included, paying v2 with the root at 0.2 (the
