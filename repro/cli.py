@@ -284,7 +284,7 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
     """One line per run of the campaign at `preset`: finished, how many episodes an unfinished one has, or not
     started; then how many are finished and, at a registered preset, the episodes left and their time at the median
     speed of the finished training runs. A registered preset is today's (`cpu`: the `cpu-physicsv2-*` folders);
-    another name is a run folder's preset as written (`cpu-robots128-physicsv2`)."""
+    another name is a run folder's preset as written (`cpu-physicsv2-robots128`)."""
     from repro.results import ResultsError, RunWriter, parse_run_folder, read_run, run_dir
 
     registered = PRESETS.get(preset)

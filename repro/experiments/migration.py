@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from repro.errors import ReproError
-from repro.experiments.presets import UNLABELLED_PHYSICS
+from repro.experiments.presets import run_name
 from repro.experiments.runs import ADDED_FIELDS, run_lock, stored_fingerprint
 from repro.results import FORMER_NAMES, RUN_FILE, RunKey, RunWriter, parse_run_folder, read_run
 from repro.rewards.skills import DEFAULT_REWARDS
@@ -28,15 +28,14 @@ _REWARDS_LABEL = re.compile(r"-rewards_[A-Za-z0-9_.]+$")
 
 
 def todays_key(key: RunKey, meta: Mapping[str, Any]) -> RunKey:
-    """The name a run with this run.json gets from today's defaults: `-physics<P>` on the preset when its physics is
-    not `UNLABELLED_PHYSICS` (v1, whatever the preset's default), `-rewards_<V>` on the experiment when its skill
+    """The name a run with this run.json gets from today's defaults: `-physics<P>` after the preset when its physics
+    is not v1, whatever the preset's default (`presets.run_name`), `-rewards_<V>` on the experiment when its skill
     rewards are not `DEFAULT_REWARDS`."""
     fingerprint = stored_fingerprint(meta) or {}
     physics = fingerprint.get("preset.physics", ADDED_FIELDS["preset.physics"])
     rewards = fingerprint.get("reward.rewards", ADDED_FIELDS["reward.rewards"])
-    preset = _PHYSICS_LABEL.sub("", key.preset)
-    if physics != UNLABELLED_PHYSICS:
-        preset += f"-physics{physics}"
+    base, *labels = _PHYSICS_LABEL.sub("", key.preset).split("-")
+    preset = run_name(base, labels, physics)
     experiment = _REWARDS_LABEL.sub("", key.experiment)
     if rewards != DEFAULT_REWARDS:
         experiment += f"-rewards_{rewards}"

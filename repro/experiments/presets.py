@@ -167,10 +167,10 @@ def with_settings(preset: Preset, settings: dict[str, object]) -> Preset:
 
 
 def run_name(base: str, labels: Iterable[str], physics: str) -> str:
-    """The preset part of a run folder's name: the preset, a label per changed field (`robots128`), then the physics
-    unless it is `UNLABELLED_PHYSICS` (`cpu-robots128-physicsv2`)."""
+    """The preset part of a run folder's name: the preset, its physics unless it is `UNLABELLED_PHYSICS`, then a
+    label per changed field (`cpu-physicsv2-robots128`), so that a campaign's variants share its prefix."""
     physics_label = [] if physics == UNLABELLED_PHYSICS else [f"physics{physics}"]
-    return "-".join([base, *labels, *physics_label])
+    return "-".join([base, *physics_label, *labels])
 
 
 def get_preset(name: str) -> Preset:

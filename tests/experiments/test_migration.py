@@ -59,7 +59,7 @@ def test_a_moved_physics_default_renames_nothing_and_the_new_default_gets_its_ow
     assert (preset("--preset", "smoke").name, preset("--preset", "smoke").physics) == ("smoke-physicsv2", "v2")
     assert preset("--preset", "smoke", "--set", "physics=v1").name == "smoke"  # the old runs' own name
     wide = preset("--robots", "128")  # cpu: physics v2 by default
-    assert (wide.name, wide.physics, wide.minibatch_size) == ("cpu-robots128-physicsv2", "v2", 1024)
+    assert (wide.name, wide.physics, wide.minibatch_size) == ("cpu-physicsv2-robots128", "v2", 1024)
 
 
 def test_a_moved_rewards_default_swaps_the_two_versions_names(results, monkeypatch):
