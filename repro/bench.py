@@ -14,14 +14,14 @@ ground under zero action (contact-heavy, the hard case) and under uniform random
 (c)  the vector env with 1 worker and with W workers, the same N robots (robot-steps per second, all robots).
 
 Also: shared memory against pipes for the vector env, where the single robot's step time goes, and a short training
-at the `cpu` preset (its robots flailing, PPO included, through rl_games as `repro run` drives it) run three times in
-the same bench: as the first campaign trained (`OLD_PHYSICS`, 240 Hz x 4 substeps, torch's threads throughout), as
-`repro run` trains now (the same physics, one torch thread in the learner during rollouts: `LearnerThreads`), and
-under the candidate physics (`NEW_PHYSICS`, v2) as well; `train_new_over_old` is the last over the first,
-`thread_split_speedup` the second over the first. The three are timed in interleaved rounds (each round runs
-them in a rotated order) and each reports its median round, so that a minute's slowdown of a shared VM falls on all
-three alike. The training runs give the learner's share of wall time and the workers' peak memory per robot at the
-preset's robots per worker (peak RSS / robots).
+at the `cpu` preset (its robots flailing, PPO included, through rl_games as `repro run` drives it) run three times
+in the same bench: as the first campaign trained (`OLD_PHYSICS`, 240 Hz x 4 substeps, torch's threads throughout),
+with today's threads (the same physics, one torch thread in the learner during rollouts: `LearnerThreads`), and as
+`repro run` trains now, on physics v2 too (`NEW_PHYSICS`, the `paper` and `cpu` presets' after the first campaign);
+`train_new_over_old` is the last over the first, `thread_split_speedup` the second over the first. The three are
+timed in interleaved rounds (each round runs them in a rotated order) and each reports its median round, so that a
+minute's slowdown of a shared VM falls on all three alike. The training runs give the learner's share of wall time
+and the workers' peak memory per robot at the preset's robots per worker (peak RSS / robots).
 """
 
 from __future__ import annotations
@@ -61,9 +61,9 @@ TARGET_WORKER_SCALING = 1.8  # (c) 2 workers / (c) 1 worker
 TARGET_MEMORY_PER_ROBOT = 40.0  # MB
 TARGET_TRAIN_OVER_NAIVE = 1.2  # robot-steps/s of cpu-preset training (PPO included) / (a) contact
 TARGET_LEARNER_SHARE = 0.2  # of training wall time
-TARGET_TRAIN_NEW_OVER_OLD = 1.6  # cpu-preset training robot-steps/s, the candidate over the first campaign's
+TARGET_TRAIN_NEW_OVER_OLD = 1.6  # cpu-preset training robot-steps/s, today's over the first campaign's
 OLD_PHYSICS = PHYSICS["v1"]  # the default, 240 Hz x 4
-NEW_PHYSICS = PHYSICS["v2"]  # the candidate under test
+NEW_PHYSICS = PHYSICS["v2"]  # today's cpu and paper presets' physics
 BATCH_ROBOTS = 16  # robots of the in-process batch row (a cpu-preset worker's share)
 QUICK_BATCH_ROBOTS = 2
 CASES = ("contact", "random")
@@ -547,8 +547,8 @@ def format_table(results: dict[str, Any], workers: int, robots: int) -> str:
         f"{r['learner_share']:.1%} (target <= {TARGET_LEARNER_SHARE:.0%})",
         f"training, as the first campaign ({old['physics']}, torch's threads throughout) "
         f"{old['robot_steps_per_s']:.0f}, "
-        f"as repro run trains now ({default['physics']}, one learner thread in rollouts) "
-        f"{default['robot_steps_per_s']:.0f} = {r['thread_split_speedup']:.2f}x, with the candidate physics "
+        f"with today's threads ({default['physics']}, one learner thread in rollouts) "
+        f"{default['robot_steps_per_s']:.0f} = {r['thread_split_speedup']:.2f}x, as repro run trains now "
         f"({new['physics']}) {new['robot_steps_per_s']:.0f} robot-steps/s = {r['train_new_over_old']:.2f}x "
         f"(target >= {TARGET_TRAIN_NEW_OVER_OLD}); update {old['update_s']:.2f} / {default['update_s']:.2f} / "
         f"{new['update_s']:.2f} s, rollouts {old['env_step_s']:.2f} / {default['env_step_s']:.2f} / "

@@ -38,9 +38,9 @@ def test_json_has_every_rate_and_ratio(quick_run):
     assert all(isinstance(t["met"], bool) for t in quick_run["targets"].values())
 
 
-def test_training_is_timed_as_the_first_campaign_as_now_and_on_the_candidate_physics(quick_run):
-    """Three training runs of one bench: as the first campaign trained (240 Hz x 4, torch's threads throughout), as
-    `repro run` trains now (one learner thread in rollouts) and with the candidate physics v2 too;
+def test_training_is_timed_as_the_first_campaign_with_todays_threads_and_on_todays_physics(quick_run):
+    """Three training runs of one bench: as the first campaign trained (240 Hz x 4, torch's threads throughout),
+    with today's threads (one learner thread in rollouts) and on physics v2 too, as `repro run` trains now;
     `train_new_over_old` is the last over the first, `thread_split_speedup` the second over the first, and the
     default's run gives the memory per robot at its robots per worker."""
     from repro.envs.physics import PHYSICS

@@ -9,6 +9,7 @@ names (`repro.plots.drawing`). Statistics come from `repro.plots.stats`.
 from __future__ import annotations
 
 import os
+import re
 import sys
 import textwrap
 from collections.abc import Callable, Mapping, Sequence
@@ -77,6 +78,8 @@ PAPER_ACQUISITION = {
     "walk": "15-53 (refined)",
 }
 PAPER_EPISODES = 53
+PAPER_ROBOT_STEPS_PER_EPISODE = "about 37,500,000 (2e9 over 53.3)"  # the paper's 2e9 steps, 5000 epochs of 32
+ROBOTS_LABEL = re.compile(r"-robots\d+$")  # a scale point's label (`repro run --robots N`), last in a campaign's name
 # Deployment without clamping "reached only 90% of the original reward for walking and 83% for standing".
 PAPER_DEPLOY_RATIOS = {"deploy-no-clamp": {"walk": 0.90, "stand": 0.83}}
 
@@ -85,6 +88,7 @@ ABLATION_FILE = "ablation_structures.png"
 AGAINST_FULL_FILE = "against_full_{experiment}.png"
 BEFORE_AFTER_FILE = "before_after_{experiment}_{preset}.png"
 BEFORE_AFTER_TABLE = "before_after_{experiment}_{preset}.md"
+CAMPAIGNS_TABLE = "campaigns.md"
 DEPLOYMENT_FILE = "deployment.png"
 ACQUISITION_FILE = "skill_acquisition.md"
 SUCCESS_FILE = "success_rates.md"
@@ -495,20 +499,68 @@ def before_after_markdown(results: Results, before: tuple[str, str], after: tupl
     Raises:
         ResultsError: A side has no complete episode.
     """
-    header, columns, robots, recorded = ["skill", "paper (full)"], {}, [], []
-    for experiment, preset in (before, after):
-        for name in (experiment, floor_experiment(experiment)):
-            rows = results.select(experiment=name, preset=preset).episodes if name else pd.DataFrame()
+    return "\n".join([
+        f"# Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}",
+        "",
+        "Episode (counted from 1) in which the median robot first passes each skill, seeds pooled; in brackets each "
+        "seed alone where they differ. Each run is judged by its own skill rewards' passing scores: under other "
+        "rewards a pass can be another pose (docs/reward-ladder.md). Beside each side, its untrained floor.",
+        "",
+        *_sides_table(results, [(*before, before[1]), (*after, after[1])]),
+        "",
+    ])  # fmt: skip
+
+
+def campaign_presets(results: Results, base: str) -> list[str]:
+    """The presets `full` has a complete episode at that are one campaign of preset `base` or its robot-count scale
+    point: `base` itself, then `base-physicsP`, each then with `-robotsN` (`cpu`, `cpu-physicsv2`,
+    `cpu-physicsv2-robots128`); any other label (`--set`, `--episodes`) is a study, not a campaign."""
+    pattern = re.compile(rf"{re.escape(base)}(-physics[A-Za-z0-9_.]+)?(-robots(\d+))?")
+    found = [m for p in results.presets(REFERENCE_EXPERIMENT) if (m := pattern.fullmatch(p))]
+    found = [m for m in found if not results.select(REFERENCE_EXPERIMENT, m.string).episodes.empty]
+    return [m.string for m in sorted(found, key=lambda m: (m.group(1) or "", int(m.group(3) or 0)))]
+
+
+def campaigns_markdown(results: Results, presets: Sequence[str]) -> str:
+    """`full` in each campaign (`campaign_presets`) side by side, each beside its untrained floor (a scale point's is
+    its campaign's: the robot count changes neither the initial policy nor its sampling): the episode in which the
+    median robot first passes each skill, and the robot-steps an episode is at each.
+
+    Raises:
+        ResultsError: A preset has no complete episode of `full`.
+    """
+    sides = [(REFERENCE_EXPERIMENT, p, ROBOTS_LABEL.sub("", p)) for p in presets]
+    return "\n".join([
+        "# `full` in each campaign",
+        "",
+        "Episode (counted from 1) in which the median robot first passes each skill, seeds pooled; in brackets each "
+        "seed alone where they differ. A scale point (`-robotsN`) plays more robot-steps per episode, so it is read "
+        "against the others at equal robot-steps (the last row) as well as at equal episodes. Beside each, its "
+        "untrained floor.",
+        "",
+        *_sides_table(results, sides, robot_steps=True),
+        "",
+    ])  # fmt: skip
+
+
+def _sides_table(results: Results, sides: Sequence[tuple[str, str, str]], robot_steps: bool = False) -> list[str]:
+    """The table lines of `before_after_markdown` and `campaigns_markdown`: one column per (experiment, preset) and
+    one for its floor, the floor's runs taken at the third element's preset."""
+    header, columns, robots, recorded, steps = ["skill", "paper (full)"], {}, [], [], []
+    for experiment, preset, floor_preset in sides:
+        for name, at in ((experiment, preset), (floor_experiment(experiment), floor_preset)):
+            rows = results.select(experiment=name, preset=at).episodes if name else pd.DataFrame()
             if name == experiment and rows.empty:
-                raise ResultsError(f"{results.root}: no complete episode of {experiment!r} at preset {preset!r}")
-            if rows.empty:
+                raise ResultsError(f"{results.root}: no complete episode of {experiment!r} at preset {at!r}")
+            if rows.empty or f"{name} ({at})" in columns:
                 continue
             rows = rows.assign(experiment=str(name))
             pooled = stats.first_passing_episode(rows)[str(name)]
             seeds = [stats.first_passing_episode(seed_rows)[str(name)] for _, seed_rows in rows.groupby("seed")]
-            columns[f"{name} ({preset})"] = (pooled, seeds)
-            robots.append(_robots(results.select(preset=preset), name))
+            columns[f"{name} ({at})"] = (pooled, seeds)
+            robots.append(_robots(results.select(preset=at), name))
             recorded.append(str(int(rows["episode"].max()) + 1))
+            steps.append(f"{int(rows.loc[rows['episode'] == rows['episode'].min(), 'global_step'].max()):,}")
 
     def cell(first) -> str:
         return "never" if pd.isna(first) else str(int(first) + 1)
@@ -524,16 +576,10 @@ def before_after_markdown(results: Results, before: tuple[str, str], after: tupl
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("| episodes recorded | " + " | ".join([str(PAPER_EPISODES), *recorded]) + " |")
     lines.append("| robots | not stated | " + " | ".join(robots) + " |")
-    return "\n".join([
-        f"# Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}",
-        "",
-        "Episode (counted from 1) in which the median robot first passes each skill, seeds pooled; in brackets each "
-        "seed alone where they differ. Each run is judged by its own skill rewards' passing scores: under other "
-        "rewards a pass can be another pose (docs/reward-ladder.md). Beside each side, its untrained floor.",
-        "",
-        *lines,
-        "",
-    ])  # fmt: skip
+    if robot_steps:
+        lines.append(f"| robot-steps per episode, one seed | {PAPER_ROBOT_STEPS_PER_EPISODE} | " + " | ".join(steps)
+                     + " |")  # fmt: skip
+    return lines
 
 
 def deployment_figure(results: Results) -> Figure:
@@ -913,6 +959,13 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
             tables.append(Job(BEFORE_AFTER_TABLE.format(experiment=key[0], preset=key[1]), f"`{key[0]}` at `{key[1]}` "
                               f"against `full` at `{chosen}`: the episode the median robot first passes each skill",
                               sides, partial(before_after_markdown, before=before, after=key)))  # fmt: skip
+    campaigns = campaign_presets(everything, chosen.split("-")[0])
+    if len(campaigns) > 1:
+        sides = frozenset(k for k in everything.runs if k.experiment in (REFERENCE_EXPERIMENT, UNTRAINED) and
+                          k.preset in {*campaigns, *(ROBOTS_LABEL.sub("", p) for p in campaigns)})  # fmt: skip
+        tables.append(Job(CAMPAIGNS_TABLE, f"`full` in each campaign at `{chosen.split('-')[0]}` side by side: the "
+                          "episode the median robot first passes each skill", sides,
+                          partial(campaigns_markdown, presets=campaigns)))  # fmt: skip
     episodes = set(results.episodes["experiment"])
     if set(TRAINING) & episodes:
         tables.append(Job(ACQUISITION_FILE, "the episode in which the median robot first passes each skill, every "

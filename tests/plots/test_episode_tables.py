@@ -12,6 +12,8 @@ from repro.plots.figures import (
     against_full_figure,
     before_after_figure,
     before_after_markdown,
+    campaign_presets,
+    campaigns_markdown,
     figure_jobs,
     main,
     skill_acquisition_markdown,
@@ -151,3 +153,33 @@ def test_the_before_after_title_stays_inside_the_figure_for_a_long_experiment_na
     panels_top = max(ax.get_tightbbox(renderer).y1 for ax in fig.axes)
     assert 0 <= title.x0 and title.x1 <= fig.bbox.width, (title.x0, title.x1, fig.bbox.width)
     assert panels_top <= title.y0 and title.y1 <= fig.bbox.height, (panels_top, title.y0, title.y1, fig.bbox.height)
+
+
+def test_full_in_each_campaign_is_tabled_side_by_side_with_the_scale_point_on_its_campaigns_floor(tmp_path):
+    """The first campaign (`cpu`), the second (`cpu-physicsv2`) and its 128-robot point, in that order; a study's
+    variant (`--episodes`, `--set`) is not a campaign; the scale point's floor is its campaign's, tabled once."""
+    write_run(tmp_path, "full", range(2), lambda e: 0.5, passing_robots=1, seed=0)
+    write_run(tmp_path, "untrained", range(1), lambda e: 0.1)
+    write_level_run(tmp_path, "full", "cpu-physicsv2-robots128", range(3), lambda e: 0.5, robots=8,
+                    passing_robots=8)  # fmt: skip
+    write_level_run(tmp_path, "full", "cpu-physicsv2", range(2), lambda e: 0.5, passing_robots=2)
+    write_level_run(tmp_path, "untrained", "cpu-physicsv2", range(1), lambda e: 0.1)
+    for study in ("cpu-episodes2", "cpu-physicsv2-learning_rate0.001", "cpu-physicsv2-robots128-episodes2"):
+        write_level_run(tmp_path, "full", study, range(1), lambda e: 0.5)
+    write_level_run(tmp_path, "full", "cpu-physicsv3", range(0), lambda e: 0.5)  # no complete episode yet
+    results = categorical(load_results(tmp_path))
+
+    presets = campaign_presets(results, "cpu")
+    assert presets == ["cpu", "cpu-physicsv2", "cpu-physicsv2-robots128"]
+    rows = {line.split(" | ")[0]: line for line in campaigns_markdown(results, presets).splitlines()}
+    assert rows["| skill"] == ("| skill | paper (full) | full (cpu) | untrained (cpu) | full (cpu-physicsv2) | "
+                               "untrained (cpu-physicsv2) | full (cpu-physicsv2-robots128) |")  # fmt: skip
+    assert rows["| roll over"] == "| roll over | 2 | never | never | 1 | never | 1 |"  # 1 of 4; 2 of 4; 8 of 8
+    assert rows["| episodes recorded"] == "| episodes recorded | 53 | 2 | 1 | 2 | 1 | 3 |"
+    assert rows["| robots"] == "| robots | not stated | 4 robots | 4 robots | 4 robots | 4 robots | 8 robots |"
+    assert rows["| robot-steps per episode, one seed"].endswith("| 100 | 100 | 100 | 100 | 100 |")
+    jobs = {job.name: job for job in figure_jobs(results, "cpu")}
+    assert {(k.experiment, k.preset) for k in jobs["campaigns.md"].runs} == {
+        ("full", "cpu"), ("untrained", "cpu"), ("full", "cpu-physicsv2"), ("untrained", "cpu-physicsv2"),
+        ("full", "cpu-physicsv2-robots128")}  # fmt: skip
+    assert "campaigns.md" not in {job.name for job in figure_jobs(results.select(preset="cpu"), "cpu")}  # one alone
