@@ -15,6 +15,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import textwrap
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -84,12 +85,16 @@ class Margins:
 
     def apply(self, fig: Figure, legend_rows: int = 0) -> Figure:
         """Place `fig`'s panels (call it once they are drawn on: their tick labels decide the widths), and its
-        suptitle at the top; `legend_rows` rows of a figure legend below the panels add to the bottom."""
+        suptitle at the top, its lines wrapped to the figure's width (a long experiment or graph name would run
+        past both edges), each added line adding to the top; `legend_rows` rows of a figure legend below the
+        panels add to the bottom."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         width, height = fig.get_size_inches()
         rows, cols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
         renderer = FigureCanvasAgg(fig).get_renderer()
+        title = getattr(fig, "_suptitle", None)  # matplotlib keeps the suptitle's Text there; no public getter
+        top = self.top + (_wrap_to_width(title, renderer, (width - 2 * PAD) * fig.dpi) if title is not None else 0)
         decoration = dict.fromkeys(range(cols), 0.0)  # inches left of each column's axes
         overhang = dict.fromkeys(range(cols), 0.0)  # inches right of them (the last x tick label)
         for ax in fig.axes:
@@ -102,13 +107,29 @@ class Margins:
         wgap = max((overhang[c - 1] + decoration[c] for c in range(1, cols)), default=0.0) + 2 * PAD
         bottom = self.bottom + legend_rows * LEGEND_ROW
         panel_w = (width - left - right - (cols - 1) * wgap) / cols
-        panel_h = (height - self.top - bottom - (rows - 1) * self.hgap) / rows
+        panel_h = (height - top - bottom - (rows - 1) * self.hgap) / rows
         fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height,
-                            top=1 - self.top / height, wspace=wgap / panel_w, hspace=self.hgap / panel_h)  # fmt: skip
-        title = getattr(fig, "_suptitle", None)
+                            top=1 - top / height, wspace=wgap / panel_w, hspace=self.hgap / panel_h)  # fmt: skip
         if title is not None:
             title.set_y(1 - PAD / height)
         return fig
+
+
+def _wrap_to_width(title, renderer, width_px: float) -> float:
+    """Wrap the lines of the Text `title` that are wider than `width_px`; returns the inches the added lines take."""
+    lines = title.get_text().split("\n")
+    box = title.get_window_extent(renderer)
+    if box.width <= width_px:
+        return 0.0
+    fit = max(1, int(max(map(len, lines)) * width_px / box.width))  # characters per line, at this font's mean width
+    wrapped = [part for line in lines for part in (textwrap.wrap(line, fit) or [""])]
+    while True:
+        title.set_text("\n".join(wrapped))
+        if title.get_window_extent(renderer).width <= width_px or fit == 1:
+            break
+        fit -= max(1, fit // 20)  # a line of wide characters: narrower until it fits
+        wrapped = [part for line in lines for part in (textwrap.wrap(line, fit) or [""])]
+    return (len(wrapped) - len(lines)) * box.height / len(lines) / renderer.dpi
 
 
 PAD = 3 / 72  # inches: constrained layout's padding around each panel's decorations

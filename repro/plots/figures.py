@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import re
 import sys
-import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
@@ -104,7 +103,6 @@ DEPLOYMENTS = (DEPLOY_CONTROL, *DEPLOYMENT_EXPERIMENTS)
 FLOOR_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.1, "alpha": 0.9}
 FLOOR_LABEL = "{floor} median (floor)"  # the floor's experiment, e.g. untrained
 BEFORE_AFTER_COLOURS = ("#000000", "#d62728")  # before, after
-BEFORE_AFTER_TITLE_CHARS = 132  # characters of a title line that fit the before/after figure's width (default font)
 TITLE_LINE_INCHES = 0.29  # a suptitle line at the default font, with its share of the padding
 MEDIAN_ROBOT = 0.5  # above this fraction passing, the median robot passes
 
@@ -480,11 +478,9 @@ def before_after_figure(results: Results, before: tuple[str, str], after: tuple[
         ax.set_xlabel("episode")
         ax.set_ylabel("fraction of robots passing")
         ax.label_outer()
-    # A long experiment name would run a side's line past the figure's edges: each line is wrapped to fit.
-    lines = [f"Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}, robots passing each "
+    title = [f"Before and after: {after[0]} at {after[1]} against {before[0]} at {before[1]}, robots passing each "
              "skill per episode", "(thick: seeds pooled; thin: each seed; each run judged by its own rewards, "
              "docs/reward-ladder.md)", *labels]  # fmt: skip
-    title = [part for line in lines for part in textwrap.wrap(line, BEFORE_AFTER_TITLE_CHARS)]
     fig.suptitle("\n".join(title))
     handles, names = axes[0].get_legend_handles_labels()
     unique = dict(zip(names, handles, strict=True))

@@ -17,6 +17,7 @@ from repro.plots.figures import (
     figure_jobs,
     main,
     skill_acquisition_markdown,
+    training_figure,
 )
 from repro.results import SKILL_ORDER, ResultsError, RunKey, load_results
 
@@ -139,18 +140,23 @@ def test_runs_on_other_rewards_are_drawn_under_their_registry_names_with_the_ver
         main(tmp_path, tmp_path / "other", preset="cpu", log=lambda message: None, rewards="v3")
 
 
-def test_the_before_after_title_stays_inside_the_figure_for_a_long_experiment_name(tmp_path):
-    """An own graph's long name on other rewards wraps its title lines: drawn, the title lies inside the figure's
-    width and above its panels."""
+@pytest.mark.parametrize("draw", ["before_after", "training", "against_full"])
+def test_a_title_stays_inside_the_figure_for_a_long_experiment_name(tmp_path, draw):
+    """An own graph's long name wraps the title's lines (`Margins.apply`): drawn, the title lies inside the figure's
+    width and above its panels, in each kind of figure that names the experiment."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    long_name = "full-graph_a_long_name_for_a_reward_graph_of_the_users_own-rewards_v2"
+    long_name = "full-graph_a_long_name_for_a_reward_graph_of_the_users_own_that_runs_on-rewards_v2"
     write_run(tmp_path, "full", range(1), lambda e: 0.5)
-    write_level_run(tmp_path, long_name, "cpu-physicsv2", range(1), lambda e: 0.9)
-    fig = before_after_figure(load_results(tmp_path), ("full", "cpu"), (long_name, "cpu-physicsv2"))
+    write_level_run(tmp_path, long_name, "cpu-physicsv2" if draw == "before_after" else "cpu", range(1),
+                    lambda e: 0.9)  # fmt: skip
+    results = load_results(tmp_path)
+    fig = {"before_after": lambda: before_after_figure(results, ("full", "cpu"), (long_name, "cpu-physicsv2")),
+           "training": lambda: training_figure(results.select(preset="cpu"), long_name),
+           "against_full": lambda: against_full_figure(results.select(preset="cpu"), long_name)}[draw]()  # fmt: skip
     renderer = FigureCanvasAgg(fig).get_renderer()
     title = fig._suptitle.get_window_extent(renderer)
-    panels_top = max(ax.get_tightbbox(renderer).y1 for ax in fig.axes)
+    panels_top = max(ax.get_tightbbox(renderer).y1 for ax in fig.axes if ax.get_visible())
     assert 0 <= title.x0 and title.x1 <= fig.bbox.width, (title.x0, title.x1, fig.bbox.width)
     assert panels_top <= title.y0 and title.y1 <= fig.bbox.height, (panels_top, title.y0, title.y1, fig.bbox.height)
 
