@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from repro.errors import ConfigMismatchError, ReproError, RunExistsError, RunInterrupted, RunLockedError
+from repro.experiments.presets import UNLABELLED_PHYSICS
 from repro.rewards.structures import get_structure
 
 LOCK_FILE = ".lock"
@@ -29,7 +30,7 @@ RUNTIME_FIELDS = ("preset.name", "preset.num_workers")
 # field matches a request at that value (and only at it), so a new option leaves earlier runs resumable.
 ADDED_FIELDS: dict[str, Any] = {
     "preset.root_height": False, "env.root_height": False, "reward.rewards": "v1", "reward.gate": "paper",
-    "reward.root_weight": 1.0, "preset.physics": "v1", "env.simulation.limit_margin": 0.0,
+    "reward.root_weight": 1.0, "preset.physics": UNLABELLED_PHYSICS, "env.simulation.limit_margin": 0.0,
     "env.simulation.end_stop": False,
 }  # fmt: skip
 CODE_PREFIX = "code."

@@ -132,6 +132,16 @@ def _wrap_to_width(title, renderer, width_px: float) -> float:
     return (len(wrapped) - len(lines)) * box.height / len(lines) / renderer.dpi
 
 
+def _drawn_by(out_dir: Path, name: str) -> str:
+    """The commands that drew the subfolder `name` of `out_dir`: its preset's pass, a study (`study_BASE.*`), both."""
+    folder, out = out_dir / name, f"{out_dir.name}/{name}"
+    studies = sorted(p.stem.removeprefix("study_") for p in folder.glob("study_*.png"))
+    commands = [f"`repro figures --preset {name} --out {out}`"] if any(
+        not p.name.startswith("study_") for p in folder.glob("*.png")) else []  # fmt: skip
+    commands += [f"`repro figures --study {base} --out {out}`" for base in studies]
+    return " and ".join(commands)
+
+
 PAD = 3 / 72  # inches: constrained layout's padding around each panel's decorations
 LEGEND_ROW = 0.19  # inches: one row of a figure legend at its font size
 
@@ -315,8 +325,7 @@ def write_gallery(out_dir: Path, entries: Sequence[tuple[str, str]], title: str)
                     and any(p.glob("*.png")))  # fmt: skip
     if others:
         lines += ["## Other presets", ""]
-        lines += [f"- [{name}/]({name}/): drawn by `repro figures --preset {name} --out {out_dir.name}/{name}`"
-                  for name in others]  # fmt: skip
+        lines += [f"- [{name}/]({name}/): drawn by {_drawn_by(out_dir, name)}" for name in others]
         lines.append("")
     path = out_dir / GALLERY_FILE
     path.write_text("\n".join(lines), encoding="utf-8")

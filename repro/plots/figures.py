@@ -517,6 +517,11 @@ def campaign_presets(results: Results, base: str) -> list[str]:
     return [m.string for m in sorted(found, key=lambda m: (m.group(1) or "", int(m.group(3) or 0)))]
 
 
+def campaign_of(preset: str) -> str:
+    """The campaign a scale point belongs to (`cpu-physicsv2-robots128`: `cpu-physicsv2`), whose floor is its own."""
+    return ROBOTS_LABEL.sub("", preset)
+
+
 def campaigns_markdown(results: Results, presets: Sequence[str]) -> str:
     """`full` in each campaign (`campaign_presets`) side by side, each beside its untrained floor (a scale point's is
     its campaign's: the robot count changes neither the initial policy nor its sampling): the episode in which the
@@ -525,7 +530,7 @@ def campaigns_markdown(results: Results, presets: Sequence[str]) -> str:
     Raises:
         ResultsError: A preset has no complete episode of `full`.
     """
-    sides = [(REFERENCE_EXPERIMENT, p, ROBOTS_LABEL.sub("", p)) for p in presets]
+    sides = [(REFERENCE_EXPERIMENT, p, campaign_of(p)) for p in presets]
     return "\n".join([
         "# `full` in each campaign",
         "",
@@ -940,10 +945,10 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
         comparisons.append(Job(AGAINST_FULL_FILE.format(experiment=name), f"`{name}` against `full` at the seeds "
                                "both have: the before and after of a change", runs(REFERENCE_EXPERIMENT, name),
                                partial(against_full_figure, name=name)))  # fmt: skip
-    before = (REFERENCE_EXPERIMENT, chosen)
+    before, chosen_base = (REFERENCE_EXPERIMENT, chosen), chosen.split("-")[0]  # cpu-physicsv2 is a variant of cpu
     for key in sorted({(k.experiment, k.preset) for k in everything.runs}):
         base, version = rewards_of(key[0])
-        same_base_preset = key[1].split("-")[0] == chosen.split("-")[0]  # cpu-physicsv2 is a variant of cpu
+        same_base_preset = key[1].split("-")[0] == chosen_base
         trains_full = base == REFERENCE_EXPERIMENT or base.startswith(f"{REFERENCE_EXPERIMENT}-")  # own graph too
         if trains_full and version != rewards_of(REFERENCE_EXPERIMENT)[1] and same_base_preset:
             floors = {(floor_experiment(name), preset) for name, preset in (before, key)}
@@ -955,11 +960,11 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
             tables.append(Job(BEFORE_AFTER_TABLE.format(experiment=key[0], preset=key[1]), f"`{key[0]}` at `{key[1]}` "
                               f"against `full` at `{chosen}`: the episode the median robot first passes each skill",
                               sides, partial(before_after_markdown, before=before, after=key)))  # fmt: skip
-    campaigns = campaign_presets(everything, chosen.split("-")[0])
+    campaigns = campaign_presets(everything, chosen_base)
     if len(campaigns) > 1:
         sides = frozenset(k for k in everything.runs if k.experiment in (REFERENCE_EXPERIMENT, UNTRAINED) and
-                          k.preset in {*campaigns, *(ROBOTS_LABEL.sub("", p) for p in campaigns)})  # fmt: skip
-        tables.append(Job(CAMPAIGNS_TABLE, f"`full` in each campaign at `{chosen.split('-')[0]}` side by side: the "
+                          k.preset in {*campaigns, *map(campaign_of, campaigns)})  # fmt: skip
+        tables.append(Job(CAMPAIGNS_TABLE, f"`full` in each campaign at `{chosen_base}` side by side: the "
                           "episode the median robot first passes each skill", sides,
                           partial(campaigns_markdown, presets=campaigns)))  # fmt: skip
     episodes = set(results.episodes["experiment"])

@@ -230,12 +230,13 @@ def test_every_committed_cpu_run_matches_todays_configuration_but_for_the_code()
         preset = dataclasses.replace(CPU, physics=physics)
         for path in found:
             meta, name = json.loads(path.read_text()), path.parts[-3]
-            base, _, rewards = name.partition("-rewards_")
-            if "-graph_" in base:  # a run of `repro run BASE --reward-graph reward_graphs/GRAPH.json`, named BASE-GRAPH
-                base, graph = base.split("-", 1)
-                experiment = with_reward_graph(EXPERIMENTS[base], REPO / "reward_graphs" / f"{graph}.json")
-            else:
-                experiment = EXPERIMENTS[base]
+            name, _, rewards = name.partition("-rewards_")
+            if name in EXPERIMENTS:
+                experiment = EXPERIMENTS[name]
+            else:  # a run of `repro run BASE --reward-graph reward_graphs/GRAPH.json`, named BASE-GRAPH
+                base = max((n for n in EXPERIMENTS if name.startswith(f"{n}-")), key=len)
+                graph = REPO / "reward_graphs" / f"{name[len(base) + 1:]}.json"
+                experiment = with_reward_graph(EXPERIMENTS[base], graph)
             if rewards:  # and of `--rewards VERSION`
                 experiment = with_rewards(experiment, rewards)
             plan = RunPlan(experiment, preset, seed=meta["seed"])

@@ -363,3 +363,20 @@ def test_figures_do_not_import_simulator_or_trainer(modules_loaded_by):
     loaded = modules_loaded_by("repro.plots.figures")
     assert not loaded & forbidden
     assert {m for m in loaded if m.startswith("repro.experiments.")} == {"repro.experiments.registry"}
+
+
+def test_the_gallery_names_the_command_that_drew_each_other_folder(tmp_path):
+    """A preset's pass, a study alone (`repro figures --study`), or both: each subfolder says which drew it."""
+    from repro.plots.drawing import write_gallery
+
+    out = tmp_path / "figures"
+    for folder, files in {"cpu-x": ["training_full.png"], "cpu-y": ["study_cpu-y.png", "study_cpu-y.md"],
+                          "cpu-z": ["training_full.png", "study_cpu-z.png"]}.items():  # fmt: skip
+        (out / folder).mkdir(parents=True)
+        for name in files:
+            (out / folder / name).write_bytes(b"")
+    lines = set(write_gallery(out, [], "preset cpu").read_text().splitlines())
+    assert "- [cpu-x/](cpu-x/): drawn by `repro figures --preset cpu-x --out figures/cpu-x`" in lines
+    assert "- [cpu-y/](cpu-y/): drawn by `repro figures --study cpu-y --out figures/cpu-y`" in lines
+    assert ("- [cpu-z/](cpu-z/): drawn by `repro figures --preset cpu-z --out figures/cpu-z` and "
+            "`repro figures --study cpu-z --out figures/cpu-z`") in lines
