@@ -18,7 +18,7 @@ from repro.envs.robots import ROBOTS
 from repro.errors import ReproError, RunInterrupted, UsageError
 from repro.experiments import budget
 from repro.experiments.device import DEFAULT_DEVICE, DEVICE_SPELLINGS, parse_device
-from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, run_name, with_settings
+from repro.experiments.presets import PRESET_CHANGES, PRESETS, Preset, parse_setting, with_settings
 from repro.experiments.registry import (
     CAMPAIGN_SEEDS,
     DEFAULT_CAMPAIGN_SEEDS,
@@ -79,7 +79,7 @@ def _preset(args) -> Preset:
     """The preset named on the command line with --robots / --episodes / --workers applied.
 
     Only a real change renames it (`cpu-robots16`): a flag equal to the preset's value is the preset itself. The
-    physics is named unless it is v1, whatever the preset's default (`presets.run_name`). The worker count is where
+    physics is named unless it is v1, whatever the preset's default (`results.run_name`). The worker count is where
     the robots run, not what they compute, so it never renames.
     """
     base = PRESETS[args.preset]
@@ -102,6 +102,8 @@ def _preset(args) -> Preset:
         raise UsageError(f"--set: {error}") from None
     changed += [(key.removeprefix("ppo."), key, value) for key, value in settings.items() if key != "physics"]
     labels = [f"{label}{_short(value)}" for label, _, value in changed]
+    from repro.results import run_name  # pandas loads late
+
     preset = dataclasses.replace(preset, name=run_name(base.name, labels, preset.physics))
     workers = getattr(args, "workers", None)
     if workers is not None and workers > preset.num_robots:
@@ -285,7 +287,7 @@ def campaign_status(results_dir: Path, preset: str, seeds: int | None = None) ->
     started; then how many are finished and, at a registered preset, the episodes left and their time at the median
     speed of the finished training runs. A registered preset is today's (`cpu`: the `cpu-physicsv2-*` folders);
     another name is a run folder's preset as written (`cpu-physicsv2-robots128`)."""
-    from repro.results import ResultsError, RunWriter, parse_run_folder, read_run, run_dir
+    from repro.results import ResultsError, RunWriter, parse_run_folder, read_run, run_dir, run_name
 
     registered = PRESETS.get(preset)
     if registered is not None:

@@ -204,6 +204,30 @@ def run_dir(results_dir: str | os.PathLike, experiment: str, preset: str, seed: 
     return Path(results_dir) / RunKey(experiment, preset, int(seed)).folder()
 
 
+# A run folder's preset part is the preset, `-physics<P>` unless its physics is v1 (the runs recorded before physics
+# had names), whatever the preset's default, so that a moved default renames no committed run; then a label per
+# changed field (`cpu-physicsv2-robots128`), so that a campaign's variants share its prefix. Written and read here
+# alone: training names runs, migration renames them and figures group them by campaign.
+UNLABELLED_PHYSICS = "v1"
+_PHYSICS_LABEL = re.compile(r"-physics(?P<physics>[A-Za-z0-9_.]+?)(?=-|$)")
+
+
+def run_name(base: str, labels: Iterable[str], physics: str) -> str:
+    """The preset part of a run folder's name: preset `base`, its physics unless it is `UNLABELLED_PHYSICS`, then
+    `labels`."""
+    physics_label = [] if physics == UNLABELLED_PHYSICS else [f"physics{physics}"]
+    return "-".join([base, *physics_label, *labels])
+
+
+def split_physics(preset: str) -> tuple[str, str]:
+    """(`preset` without its physics label, the physics it names): `cpu-physicsv2-robots128` gives
+    (`cpu-robots128`, `v2`), an unlabelled name `UNLABELLED_PHYSICS`. `run_name` undoes it."""
+    match = _PHYSICS_LABEL.search(preset)
+    if match is None:
+        return preset, UNLABELLED_PHYSICS
+    return preset[: match.start()] + preset[match.end() :], match["physics"]
+
+
 def parse_run_folder(path: str | os.PathLike) -> RunKey:
     """Return the `RunKey` of a run folder `<experiment>/<preset>-seed<S>`.
 

@@ -356,6 +356,20 @@ def test_bad_run_folder_name_is_named(tmp_path):
         load_results(tmp_path)
 
 
+@pytest.mark.parametrize("base, labels, physics, name", [
+    ("cpu", [], "v1", "cpu"),
+    ("cpu", [], "v2", "cpu-physicsv2"),
+    ("cpu", ["robots128"], "v2", "cpu-physicsv2-robots128"),
+    ("cpu", ["episodes2", "icub-v2_7"], "v1", "cpu-episodes2-icub-v2_7"),
+    ("cpu", ["learning_rate0.001"], "v2.1", "cpu-physicsv2.1-learning_rate0.001"),
+])  # fmt: skip
+def test_a_run_name_labels_any_physics_but_v1_and_splits_back(base, labels, physics, name):
+    """The preset part of a run's name carries its physics after the preset unless it is v1, and `split_physics`
+    reads the physics back and gives the name without it."""
+    assert schema.run_name(base, labels, physics) == name
+    assert schema.split_physics(name) == ("-".join([base, *labels]), physics)
+
+
 def test_running_run_loads_existing_rows_and_filter(tmp_path):
     """A run with status running loads the rows it has; `experiments=` loads only those named."""
     full = RunWriter(tmp_path, "full", "smoke", 0)

@@ -6,7 +6,7 @@ default's folders, where a new run refuses them (a different configuration) and 
 Migration moves each to the name it gets today (`full/cpu-seed0` to `full-rewards_v1/cpu-seed0`) and records the names
 it had in run.json, so that its CSV rows, written under those, still load as its own (`repro.results.FORMER_NAMES`);
 the CSVs are not rewritten. The physics needs no migration: a name labels any physics but v1, whatever the preset's
-default (`presets.run_name`), so moving `cpu` to v2 renamed nothing.
+default (`results.run_name`), so moving `cpu` to v2 renamed nothing.
 """
 
 from __future__ import annotations
@@ -18,23 +18,21 @@ from pathlib import Path
 from typing import Any
 
 from repro.errors import ReproError
-from repro.experiments.presets import run_name
 from repro.experiments.runs import ADDED_FIELDS, run_lock, stored_fingerprint
-from repro.results import FORMER_NAMES, RUN_FILE, RunKey, RunWriter, parse_run_folder, read_run
+from repro.results import FORMER_NAMES, RUN_FILE, RunKey, RunWriter, parse_run_folder, read_run, run_name, split_physics
 from repro.rewards.skills import DEFAULT_REWARDS
 
-_PHYSICS_LABEL = re.compile(r"-physics[A-Za-z0-9_.]+?(?=-|$)")
 _REWARDS_LABEL = re.compile(r"-rewards_[A-Za-z0-9_.]+$")
 
 
 def todays_key(key: RunKey, meta: Mapping[str, Any]) -> RunKey:
     """The name a run with this run.json gets from today's defaults: `-physics<P>` after the preset when its physics
-    is not v1, whatever the preset's default (`presets.run_name`), `-rewards_<V>` on the experiment when its skill
+    is not v1, whatever the preset's default (`results.run_name`), `-rewards_<V>` on the experiment when its skill
     rewards are not `DEFAULT_REWARDS`."""
     fingerprint = stored_fingerprint(meta) or {}
     physics = fingerprint.get("preset.physics", ADDED_FIELDS["preset.physics"])
     rewards = fingerprint.get("reward.rewards", ADDED_FIELDS["reward.rewards"])
-    base, *labels = _PHYSICS_LABEL.sub("", key.preset).split("-")
+    base, *labels = split_physics(key.preset)[0].split("-")
     preset = run_name(base, labels, physics)
     experiment = _REWARDS_LABEL.sub("", key.experiment)
     if rewards != DEFAULT_REWARDS:

@@ -9,7 +9,6 @@ standard humanoid configuration, IsaacGymEnvs `cfg/train/HumanoidPPO.yaml`, fiel
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from repro.envs.physics import PHYSICS
@@ -120,9 +119,6 @@ SMOKE = dataclasses.replace(
 )
 
 PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, CPU, SMOKE)}
-# A run's name labels its physics unless it is v1, the physics of the runs recorded before physics had names, not
-# unless it is the preset's: so a moved default renames no committed run (`cpu` runs are now `cpu-physicsv2-*`).
-UNLABELLED_PHYSICS = "v1"
 PRESET_CHANGES: dict[str, str] = {
     "paper": "the paper's numbers (12288 robots, minibatch 65536, 54 episodes of 3000 steps), the V3 iCub, physics v2",
     "cpu": "32 robots, minibatch 1024, 20 episodes, the V3 iCub, physics v2: 1-2 hours per experiment on 2 cores",
@@ -164,13 +160,6 @@ def with_settings(preset: Preset, settings: dict[str, object]) -> Preset:
     ppo = {k.removeprefix("ppo."): v for k, v in settings.items() if k.startswith("ppo.")}
     top = {k: v for k, v in settings.items() if not k.startswith("ppo.")}
     return dataclasses.replace(preset.with_overrides(**top), ppo=dataclasses.replace(preset.ppo, **ppo))
-
-
-def run_name(base: str, labels: Iterable[str], physics: str) -> str:
-    """The preset part of a run folder's name: the preset, its physics unless it is `UNLABELLED_PHYSICS`, then a
-    label per changed field (`cpu-physicsv2-robots128`), so that a campaign's variants share its prefix."""
-    physics_label = [] if physics == UNLABELLED_PHYSICS else [f"physics{physics}"]
-    return "-".join([base, *physics_label, *labels])
 
 
 def get_preset(name: str) -> Preset:

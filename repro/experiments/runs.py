@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from repro.errors import ConfigMismatchError, ReproError, RunExistsError, RunInterrupted, RunLockedError
-from repro.experiments.presets import UNLABELLED_PHYSICS
+from repro.results import UNLABELLED_PHYSICS
 from repro.rewards.structures import get_structure
 
 LOCK_FILE = ".lock"

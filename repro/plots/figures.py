@@ -54,7 +54,16 @@ from repro.plots.drawing import (
 )
 from repro.plots.episodes import EPISODE_TABLE_FILE, episode_table_markdown, episode_table_runs
 from repro.plots.forks import fork_jobs
-from repro.results import POSE_ORDER, SKILL_ORDER, Results, ResultsError, RunKey, load_results
+from repro.results import (
+    POSE_ORDER,
+    SKILL_ORDER,
+    UNLABELLED_PHYSICS,
+    Results,
+    ResultsError,
+    RunKey,
+    load_results,
+    split_physics,
+)
 from repro.robot.clamp import clamp_coefficient
 
 # Presets in the order figures prefer them when results hold several (the largest-scale one first).
@@ -511,10 +520,14 @@ def campaign_presets(results: Results, base: str) -> list[str]:
     """The presets `full` has a complete episode at that are one campaign of preset `base` or its robot-count scale
     point: `base` itself, then `base-physicsP`, each then with `-robotsN` (`cpu`, `cpu-physicsv2`,
     `cpu-physicsv2-robots128`); any other label (`--set`, `--episodes`) is a study, not a campaign."""
-    pattern = re.compile(rf"{re.escape(base)}(-physics[A-Za-z0-9_.]+)?(-robots(\d+))?")
-    found = [m for p in results.presets(REFERENCE_EXPERIMENT) if (m := pattern.fullmatch(p))]
-    found = [m for m in found if not results.select(REFERENCE_EXPERIMENT, m.string).episodes.empty]
-    return [m.string for m in sorted(found, key=lambda m: (m.group(1) or "", int(m.group(3) or 0)))]
+    pattern = re.compile(rf"{re.escape(base)}(-robots(?P<robots>\d+))?")
+    found = {}  # preset -> its sort key: the unlabelled physics first, then by physics and robots
+    for preset in results.presets(REFERENCE_EXPERIMENT):
+        rest, physics = split_physics(preset)
+        match = pattern.fullmatch(rest)
+        if match and not results.select(REFERENCE_EXPERIMENT, preset).episodes.empty:
+            found[preset] = (physics != UNLABELLED_PHYSICS, physics, int(match["robots"] or 0))
+    return sorted(found, key=found.get)
 
 
 def campaign_of(preset: str) -> str:
