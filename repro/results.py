@@ -219,6 +219,11 @@ def run_name(base: str, labels: Iterable[str], physics: str) -> str:
     return "-".join([base, *physics_label, *labels])
 
 
+def preset_base(preset: str) -> str:
+    """The registered preset a run name starts from: `cpu-physicsv2-robots128` is a variant of `cpu`."""
+    return preset.partition("-")[0]
+
+
 def split_physics(preset: str) -> tuple[str, str]:
     """(`preset` without its physics label, the physics it names): `cpu-physicsv2-robots128` gives
     (`cpu-robots128`, `v2`), an unlabelled name `UNLABELLED_PHYSICS`. `run_name` undoes it."""

@@ -365,9 +365,10 @@ def test_bad_run_folder_name_is_named(tmp_path):
 ])  # fmt: skip
 def test_a_run_name_labels_any_physics_but_v1_and_splits_back(base, labels, physics, name):
     """The preset part of a run's name carries its physics after the preset unless it is v1, and `split_physics`
-    reads the physics back and gives the name without it."""
+    reads the physics back and gives the name without it; the name starts from its registered preset."""
     assert schema.run_name(base, labels, physics) == name
     assert schema.split_physics(name) == ("-".join([base, *labels]), physics)
+    assert schema.preset_base(name) == base
 
 
 def test_running_run_loads_existing_rows_and_filter(tmp_path):

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from repro.experiments.registry import EXPERIMENTS, Experiment
-from repro.results import SKILL_ORDER
+from repro.results import SKILL_ORDER, preset_base
 from repro.rewards.skills import DEFAULT_REWARDS
 
 if TYPE_CHECKING:
@@ -107,7 +107,7 @@ def drawable_preset(results: Results) -> str | None:
         return None
 
     def rank(preset: str) -> tuple:
-        base = preset.split("-")[0]
+        base = preset_base(preset)
         order = PRESET_PREFERENCE.index(base) if base in PRESET_PREFERENCE else len(PRESET_PREFERENCE)
         return order, preset != base, -int(rows[preset]), preset
 

@@ -62,6 +62,7 @@ from repro.results import (
     ResultsError,
     RunKey,
     load_results,
+    preset_base,
     split_physics,
 )
 from repro.robot.clamp import clamp_coefficient
@@ -87,7 +88,8 @@ PAPER_ACQUISITION = {
 }
 PAPER_EPISODES = 53
 PAPER_ROBOT_STEPS_PER_EPISODE = "about 37,500,000 (2e9 over 53.3)"  # the paper's 2e9 steps, 5000 epochs of 32
-ROBOTS_LABEL = re.compile(r"-robots\d+$")  # a scale point's label (`repro run --robots N`), last in a campaign's name
+# A scale point's label (`repro run --robots N`), last in a campaign's name
+ROBOTS_LABEL = re.compile(r"-robots(?P<robots>\d+)$")
 # Deployment without clamping "reached only 90% of the original reward for walking and 83% for standing".
 PAPER_DEPLOY_RATIOS = {"deploy-no-clamp": {"walk": 0.90, "stand": 0.83}}
 
@@ -520,13 +522,12 @@ def campaign_presets(results: Results, base: str) -> list[str]:
     """The presets `full` has a complete episode at that are one campaign of preset `base` or its robot-count scale
     point: `base` itself, then `base-physicsP`, each then with `-robotsN` (`cpu`, `cpu-physicsv2`,
     `cpu-physicsv2-robots128`); any other label (`--set`, `--episodes`) is a study, not a campaign."""
-    pattern = re.compile(rf"{re.escape(base)}(-robots(?P<robots>\d+))?")
     found = {}  # preset -> its sort key: the unlabelled physics first, then by physics and robots
     for preset in results.presets(REFERENCE_EXPERIMENT):
         rest, physics = split_physics(preset)
-        match = pattern.fullmatch(rest)
-        if match and not results.select(REFERENCE_EXPERIMENT, preset).episodes.empty:
-            found[preset] = (physics != UNLABELLED_PHYSICS, physics, int(match["robots"] or 0))
+        robots = ROBOTS_LABEL.search(rest)
+        if ROBOTS_LABEL.sub("", rest) == base and not results.select(REFERENCE_EXPERIMENT, preset).episodes.empty:
+            found[preset] = (physics != UNLABELLED_PHYSICS, physics, int(robots["robots"]) if robots else 0)
     return sorted(found, key=found.get)
 
 
@@ -958,10 +959,10 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
         comparisons.append(Job(AGAINST_FULL_FILE.format(experiment=name), f"`{name}` against `full` at the seeds "
                                "both have: the before and after of a change", runs(REFERENCE_EXPERIMENT, name),
                                partial(against_full_figure, name=name)))  # fmt: skip
-    before, chosen_base = (REFERENCE_EXPERIMENT, chosen), chosen.split("-")[0]  # cpu-physicsv2 is a variant of cpu
+    before, chosen_base = (REFERENCE_EXPERIMENT, chosen), preset_base(chosen)
     for key in sorted({(k.experiment, k.preset) for k in everything.runs}):
         base, version = rewards_of(key[0])
-        same_base_preset = key[1].split("-")[0] == chosen_base
+        same_base_preset = preset_base(key[1]) == chosen_base
         trains_full = base == REFERENCE_EXPERIMENT or base.startswith(f"{REFERENCE_EXPERIMENT}-")  # own graph too
         if trains_full and version != rewards_of(REFERENCE_EXPERIMENT)[1] and same_base_preset:
             floors = {(floor_experiment(name), preset) for name, preset in (before, key)}
