@@ -526,9 +526,15 @@ def campaign_presets(results: Results, base: str) -> list[str]:
     for preset in results.presets(REFERENCE_EXPERIMENT):
         rest, physics = split_physics(preset)
         robots = ROBOTS_LABEL.search(rest)
-        if ROBOTS_LABEL.sub("", rest) == base and not results.select(REFERENCE_EXPERIMENT, preset).episodes.empty:
+        if is_campaign_preset(preset, base) and not results.select(REFERENCE_EXPERIMENT, preset).episodes.empty:
             found[preset] = (physics != UNLABELLED_PHYSICS, physics, int(robots["robots"]) if robots else 0)
     return sorted(found, key=found.get)
+
+
+def is_campaign_preset(preset: str, base: str | None = None) -> bool:
+    """Whether `preset` is a campaign (or its scale point) of `base` (default: the preset it starts from), labelled
+    with nothing but physics and robots: `cpu-physicsv2-robots128` is; `cpu-episodes2` is a study."""
+    return ROBOTS_LABEL.sub("", split_physics(preset)[0]) == (base or preset_base(preset))
 
 
 def campaign_of(preset: str) -> str:
@@ -960,7 +966,8 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
                                "both have: the before and after of a change", runs(REFERENCE_EXPERIMENT, name),
                                partial(against_full_figure, name=name)))  # fmt: skip
     before, chosen_base = (REFERENCE_EXPERIMENT, chosen), preset_base(chosen)
-    for key in sorted({(k.experiment, k.preset) for k in everything.runs}):
+    campaign_pass = is_campaign_preset(chosen)  # before/after and the campaigns table: not in a study's pass
+    for key in sorted({(k.experiment, k.preset) for k in everything.runs} if campaign_pass else ()):
         base, version = rewards_of(key[0])
         same_base_preset = preset_base(key[1]) == chosen_base
         trains_full = base == REFERENCE_EXPERIMENT or base.startswith(f"{REFERENCE_EXPERIMENT}-")  # own graph too
@@ -975,7 +982,7 @@ def figure_jobs(everything: Results, chosen: str, seeds: int | None = None,
                               f"against `full` at `{chosen}`: the episode the median robot first passes each skill",
                               sides, partial(before_after_markdown, before=before, after=key)))  # fmt: skip
     campaigns = campaign_presets(everything, chosen_base)
-    if len(campaigns) > 1:
+    if len(campaigns) > 1 and campaign_pass:
         sides = frozenset(k for k in everything.runs if k.experiment in (REFERENCE_EXPERIMENT, UNTRAINED) and
                           k.preset in {*campaigns, *map(campaign_of, campaigns)})  # fmt: skip
         tables.append(Job(CAMPAIGNS_TABLE, f"`full` in each campaign at `{chosen_base}` side by side: the "

@@ -117,6 +117,9 @@ def test_a_run_on_other_rewards_and_preset_is_drawn_before_and_after_against_ful
     names = {job.name for job in figure_jobs(results, "cpu")}
     assert {"before_after_full-rewards_v2_cpu-physicsv2.png", "before_after_full-rewards_v2_cpu-physicsv2.md",
             "before_after_full-mine-rewards_v2_cpu-physicsv2.png"} <= names
+    write_level_run(tmp_path, "full", "cpu-episodes2", range(1), lambda e: 0.5)  # a study at cpu
+    study = {job.name for job in figure_jobs(categorical(load_results(tmp_path)), "cpu-episodes2")}
+    assert not any(name.startswith("before_after") for name in study), study  # drawn in the campaign's pass alone
     with pytest.raises(ResultsError, match="no complete episode of 'full' at preset 'cpu-physicsv2'"):
         before_after_figure(results, ("full", "cpu-physicsv2"), ("full-rewards_v2", "cpu-physicsv2"))
 
@@ -189,3 +192,5 @@ def test_full_in_each_campaign_is_tabled_side_by_side_with_the_scale_point_on_it
         ("full", "cpu"), ("untrained", "cpu"), ("full", "cpu-physicsv2"), ("untrained", "cpu-physicsv2"),
         ("full", "cpu-physicsv2-robots128")}  # fmt: skip
     assert "campaigns.md" not in {job.name for job in figure_jobs(results.select(preset="cpu"), "cpu")}  # one alone
+    assert "campaigns.md" in {job.name for job in figure_jobs(results, "cpu-physicsv2-robots128")}
+    assert "campaigns.md" not in {job.name for job in figure_jobs(results, "cpu-episodes2")}  # a study's pass
