@@ -245,12 +245,15 @@ class TrainingObserver(LearnerThreads):
     `map_location`: a checkpoint saved on a GPU would not load on a CPU.
     """
 
-    def __init__(self, plan: RunPlan, recorder: EpisodeRecorder, start_episode: int, checkpoint: Path | None = None):
+    def __init__(self, plan: RunPlan, recorder: EpisodeRecorder, start_episode: int, checkpoint: Path | None = None,
+                 wall_time_before: float = 0.0):  # fmt: skip
         super().__init__()
         self.plan = plan
         self.recorder = recorder
         self.start_episode = start_episode
         self.checkpoint = checkpoint
+        self.wall_time_before = wall_time_before  # the seconds behind the checkpoint resumed from
+        self.started = time.perf_counter()
         self.ended_in_epoch: int | None = None
         self.resumed = start_episode > 0
         self.algo = None
@@ -299,8 +302,13 @@ class TrainingObserver(LearnerThreads):
         os.replace(partial, self.plan.checkpoint_dir / name)
         checkpoints.keep_newest(self.plan.checkpoint_dir)  # the newest resumes; older ones only cost space
         rate = self.recorder.progress.steps_per_second
-        self.plan.writer.update_run(episodes_done=next_episode, steps_per_second=rate)
+        self.plan.writer.update_run(episodes_done=next_episode, steps_per_second=rate, wall_time=self.wall_time())
         seed_everything(episode_seed(self.plan.seed, next_episode))
+
+    def wall_time(self) -> float:
+        """Seconds of training behind the rows so far, over every session the run took (a killed session's time
+        after its last checkpoint is not: a resume plays those steps again)."""
+        return self.wall_time_before + time.perf_counter() - self.started
 
 
 def freeze_normalizers(model: torch.nn.Module) -> None:
@@ -374,6 +382,7 @@ def train(plan: RunPlan, resume: bool = False, progress: bool = True, allow_code
             crossed = runs.check_same_config(meta, requested, writer.path, True, allow_code_change)
             if found is not None:
                 start_episode, checkpoint = found
+                extra["wall_time"] = meta.get("wall_time")  # as of that checkpoint: the resume adds its own
             history = list(meta.get("code_history") or []) + ([{"from_episode": start_episode, "changes": crossed}]
                                                                if crossed else [])  # fmt: skip
             if history:
@@ -450,10 +459,9 @@ def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, prog
                                   **extra))  # fmt: skip
     recorder = EpisodeRecorder.for_plan(plan, start_episode=start_episode, progress=progress)
     recorder.progress.warm_up(PROGRESS_WARMUP_EPOCHS * plan.horizon_length * plan.num_robots)
-    observer = TrainingObserver(plan, recorder, start_episode, checkpoint)
+    observer = TrainingObserver(plan, recorder, start_episode, checkpoint, extra.get("wall_time") or 0.0)
     runner = Runner(algo_observer=observer)
     runner.load({"params": params})
-    start = time.perf_counter()
     seed_everything(plan.seed)  # the network's initial weights: whatever ran before in this process
     try:
         if not recorder.done:
@@ -466,15 +474,13 @@ def _train_from(plan: RunPlan, start_episode: int, checkpoint: Path | None, prog
         recorder.close()
         close_summaries(observer.algo)
         _close_env(observer.algo)
-    wall = time.perf_counter() - start
     checkpoints.finish(plan.checkpoint_dir, plan.path)  # the final policy alone: small enough to commit
-    return _finish(writer, wall, recorder.progress.steps_per_second)
+    return _finish(writer, observer.wall_time(), recorder.progress.steps_per_second)
 
 
 def _finish(writer: RunWriter, wall_time: float, steps_per_second: float) -> dict[str, Any]:
     meta = writer.read_run()
-    meta.update(status="finished", wall_time=(meta.get("wall_time") or 0.0) + wall_time,
-                steps_per_second=steps_per_second, finished=time.time())  # fmt: skip
+    meta.update(status="finished", wall_time=wall_time, steps_per_second=steps_per_second, finished=time.time())
     writer.write_run(meta)
     return meta
 

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -41,9 +42,9 @@ def finish(process: subprocess.Popen) -> tuple[int, str]:
     return process.returncode, err
 
 
-def wait_for(path: Path, process: subprocess.Popen) -> None:
+def wait_for(path: Path, process: subprocess.Popen, ready: Callable[[Path], bool] = Path.exists) -> None:
     deadline = time.monotonic() + TIMEOUT
-    while not path.exists():
+    while not ready(path):
         assert process.poll() is None, f"the run ended before {path} appeared: {process.communicate()[1]}"
         assert time.monotonic() < deadline, f"{path} did not appear"
         time.sleep(0.05)
@@ -101,10 +102,13 @@ def test_second_process_on_a_live_run_is_refused(reference):
 def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, reference, stop, to_group, resume):
     """SIGTERM/SIGINT, to the parent or its whole group, stop a run within seconds: status interrupted, the
     workers gone without a traceback, the lock released, exit 128 + signal; --resume then gives the same rows (after
-    SIGTERM: the resume does not depend on the signal that stopped the run)."""
+    SIGTERM: the resume does not depend on the signal that stopped the run), and run.json's wall time counts both
+    sessions."""
     process = smoke(tmp_path, start_new_session=True)
     # The resumed cases stop after the first checkpoint; the other mid-way through the first episode.
     wait_for(tmp_path / RUN / ("checkpoints/episode0001.pth" if resume else "epochs.csv"), process)
+    if resume:  # and run.json's record of that checkpoint, written just after it
+        wait_for(tmp_path / RUN / "run.json", process, lambda path: json.loads(path.read_text())["episodes_done"] == 1)
     started = workers(process.pid)
     assert len(started) == SMOKE.num_workers
     sent = time.monotonic()
@@ -121,9 +125,15 @@ def test_stop_signal_ends_the_run_cleanly_and_resume_completes_it(tmp_path, refe
     assert not (tmp_path / RUN / runs.LOCK_FILE).exists()
     assert all(gone(pid) for pid in started)
     if resume:
+        assert meta["wall_time"] > 0  # the seconds behind the first checkpoint
+        earlier = 1000.0  # as if the sessions before had taken that long
+        (tmp_path / RUN / "run.json").write_text(json.dumps({**meta, "wall_time": earlier}))
+        began = time.monotonic()
         status, err = finish(smoke(tmp_path, "--resume"))
         assert status == 0, err
-        assert json.loads((tmp_path / RUN / "run.json").read_text())["status"] == "finished"
+        resumed = json.loads((tmp_path / RUN / "run.json").read_text())
+        assert resumed["status"] == "finished"
+        assert earlier < resumed["wall_time"] < earlier + time.monotonic() - began  # the sessions before, and this
         for name in ("episodes.csv", "epochs.csv"):
             assert (tmp_path / RUN / name).read_text() == (reference[0] / RUN / name).read_text()
 
