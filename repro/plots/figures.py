@@ -534,7 +534,7 @@ def campaign_presets(results: Results, base: str) -> list[str]:
 def is_campaign_preset(preset: str, base: str | None = None) -> bool:
     """Whether `preset` is a campaign (or its scale point) of `base` (default: the preset it starts from), labelled
     with nothing but physics and robots: `cpu-physicsv2-robots128` is; `cpu-episodes2` is a study."""
-    return ROBOTS_LABEL.sub("", split_physics(preset)[0]) == (base or preset_base(preset))
+    return campaign_of(split_physics(preset)[0]) == (base or preset_base(preset))
 
 
 def campaign_of(preset: str) -> str:
